@@ -1,0 +1,1 @@
+"""flexarm physics: scenes, assumed modes, Lagrangian dynamics as CasADi Functions, simulation. Nothing here optimises."""
