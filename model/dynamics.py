@@ -1,0 +1,238 @@
+"""Equations of motion by automatic differentiation of the Lagrangian, the motor and the drives -> one CasADi Function.
+
+``build_model(scene)`` returns a :class:`Model` whose ``ode(x, u, p) -> xdot`` is the scene's dynamics and whose
+``output(x, u, p) -> y`` gives the measurable signals. Parameters that do not change the mode shapes are the inputs
+``p`` (see ``PARAM_NAMES``), so every scene sharing a model structure shares one built Function (cached).
+
+State layout (spec §8): ``[theta, q_1..q_N, theta_dot, q_1_dot..q_N_dot, current]`` where applicable:
+theta [rad], q_i [-] (v = l Σ φ_i q_i), theta_dot [rad/s], q_i_dot [1/s], current [A].
+A rigid arm keeps ``[theta, theta_dot(, current)]``; a prescribed hub angle keeps ``[q, q_dot]``.
+Inputs: voltage [V] | torque [N m] | (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) by drive kind.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .lagrangian import energies
+from .modes import ModeSet, mode_set, quadrature_tables
+from .scene import Scene
+
+PARAM_NAMES = ("EI", "hub_inertia", "R_a", "L_a", "K_m", "K_b", "B", "gear_ratio", "efficiency", "damping")
+"""Names of the parameter vector p, in order; units N m^2, kg m^2, ohm, H, N m/A, V s/rad, N m s/rad, -, -, -."""
+
+OUTPUT_UNITS = {"tip_deflection": "m", "tip_shortening": "m", "current": "A", "voltage": "V", "torque": "N m",
+                "energy": "J", "angular_momentum": "kg m^2/s", "vibration_energy": "J", "max_slope_sq": "-"}
+
+
+def parameter_vector(scene: Scene) -> np.ndarray:
+    """The parameter vector p (shape (len(PARAM_NAMES),)) of a scene."""
+    m = scene.motor
+    return np.array([scene.arm.EI, scene.hub.inertia, m.R_a, m.L_a, m.K_m, m.K_b, m.B, m.gear_ratio,
+                     m.efficiency, scene.model.damping], dtype=float)
+
+
+def structure_key(scene: Scene) -> Scene:
+    """The scene with every parameter of ``p`` set to a canonical value: scenes with equal keys share Functions."""
+    return dataclasses.replace(
+        scene, name="structure", arm=dataclasses.replace(scene.arm, EI=1.0),
+        hub=dataclasses.replace(scene.hub, mass=0.0, extra_inertia=0.0),
+        motor=type(scene.motor)(), limits=type(scene.limits)(),
+        model=dataclasses.replace(scene.model, damping=0.0))
+
+
+@dataclass(frozen=True)
+class Model:
+    """The dynamics of one scene as CasADi Functions, plus names and the scene's nominal parameters.
+
+    ode(x[nx], u[nu], p[np]) -> xdot[nx];  output(x[nx], u[nu], p[np]) -> y[ny] (``output_names``, SI units).
+    """
+
+    scene: Scene
+    ode: ca.Function
+    output: ca.Function
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    p: np.ndarray
+    modes: ModeSet | None
+    linearization: ca.Function | None   # (p) -> (M0, K0): mass and stiffness of [theta; q] at rest
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def n_modes(self) -> int:
+        return 0 if self.modes is None else self.modes.n
+
+    def rest_state(self, theta: float = 0.0) -> np.ndarray:
+        """The state of the arm at rest, undeformed, at hub angle theta [rad] (shape (nx,))."""
+        x = np.zeros(self.nx)
+        if "theta" in self.state_names:
+            x[self.state_names.index("theta")] = theta
+        return x
+
+    def index(self, name: str) -> int:
+        """Position of a state by name."""
+        return self.state_names.index(name)
+
+    def output_index(self, name: str) -> int:
+        return self.output_names.index(name)
+
+
+def build_model(scene: Scene) -> Model:
+    """The Model of a scene; Functions are built once per model structure and reused (see ``structure_key``)."""
+    return dataclasses.replace(_build_structure(structure_key(scene)), scene=scene, p=parameter_vector(scene))
+
+
+@functools.lru_cache(maxsize=64)
+def _build_structure(scene: Scene) -> Model:
+    fid = scene.model
+    p = ca.SX.sym("p", len(PARAM_NAMES))
+    P = dict(zip(PARAM_NAMES, ca.vertsplit(p)))
+    if fid.rigid:
+        return _rigid_model(scene, p, P)
+    return _flexible_model(scene, p, P)
+
+
+def _motor_force(scene: Scene, P: dict, thd, x_i, u_in):
+    """Hub torque, current, voltage and the current's derivative (None without a current state) for the drive."""
+    kt = P["gear_ratio"] * P["efficiency"] * P["K_m"]
+    ke = P["gear_ratio"] * P["K_b"]
+    kind = scene.drive.kind
+    if kind == "torque":
+        return u_in, ca.SX(math.nan), ca.SX(math.nan), None
+    if scene.model.inductance:
+        di = (u_in - P["R_a"] * x_i - ke * thd) / P["L_a"]
+        return kt * x_i, x_i, u_in, di
+    i = (u_in - ke * thd) / P["R_a"]
+    return kt * i, i, u_in, None
+
+
+def _drive_io(scene: Scene):
+    kind = scene.drive.kind
+    if kind == "angle":
+        return ("theta", "theta_dot", "theta_ddot")
+    return ("voltage",) if kind == "voltage" else ("torque",)
+
+
+def _has_current_state(scene: Scene) -> bool:
+    return scene.drive.kind == "voltage" and scene.model.inductance
+
+
+def _output_function(scene, x, u, p, signals: dict) -> tuple[ca.Function, tuple[str, ...]]:
+    applies = {k: v for k, v in signals.items()
+               if not (scene.drive.kind in ("torque", "angle") and k in ("current", "voltage"))}
+    names = tuple(applies)
+    return ca.Function("output", [x, u, p], [ca.vertcat(*applies.values())], ["x", "u", "p"], ["y"]), names
+
+
+def _rigid_model(scene: Scene, p, P) -> Model:
+    """RIGID (spec §4): J_tot theta_ddot = T_m - B theta_dot, with the motor where driven by voltage."""
+    th, thd = ca.SX.sym("theta"), ca.SX.sym("theta_dot")
+    has_i = _has_current_state(scene)
+    i = ca.SX.sym("current") if has_i else ca.SX(0)
+    u = ca.SX.sym("u", len(_drive_io(scene)))
+    J = scene.inertia_total - scene.hub.inertia + P["hub_inertia"]
+    Tm, cur, volt, di = _motor_force(scene, P, thd, i, u[0])
+    thdd = (Tm - P["B"] * thd) / J
+    x = ca.vertcat(th, thd, i) if has_i else ca.vertcat(th, thd)
+    xdot = ca.vertcat(thd, thdd, di) if has_i else ca.vertcat(thd, thdd)
+    names = ("theta", "theta_dot") + (("current",) if has_i else ())
+    E = 0.5 * J * thd**2
+    zero = ca.SX(0)
+    output, out_names = _output_function(scene, x, u, p, {
+        "tip_deflection": zero, "tip_shortening": zero, "current": cur, "voltage": volt, "torque": Tm,
+        "energy": E, "angular_momentum": J * thd, "vibration_energy": zero, "max_slope_sq": zero})
+    ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+    return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), None, None)
+
+
+def _flexible_model(scene: Scene, p, P) -> Model:
+    """LIN0, LIN, NL4, NLX with two-way or prescribed-hub coupling and any drive (spec §4, §6, §8)."""
+    fid, arm = scene.model, scene.arm
+    N = fid.modes
+    modes = mode_set(N, scene.root.K_e, scene.payload.mass / arm.mass,
+                     scene.payload.inertia / (arm.mass * arm.length**2))
+    tab = quadrature_tables(modes)
+    level = fid.level
+    q, qd, thd = ca.SX.sym("q", N), ca.SX.sym("q_dot", N), ca.SX.sym("theta_dot")
+    xd = ca.vertcat(thd, qd)
+
+    # Mechanics: T = ½ xdᵀ M(q) xd, L = T - U; LIN0 keeps M(0) and the quadratic U of LIN.
+    en = energies(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"])
+    M = ca.hessian(en.T, xd)[0]
+    zeros_q = ca.SX.zeros(N)
+    M0 = ca.substitute(M, q, zeros_q)
+    K0 = ca.substitute(ca.hessian(en.U, q)[0], q, zeros_q)
+    if level == "LIN0":
+        M = M0
+        T = 0.5 * ca.dot(xd, ca.mtimes(M0, xd))
+        U = 0.5 * ca.dot(q, ca.mtimes(K0, q))
+        b = ca.vertcat(0, -ca.mtimes(K0, q))
+    else:
+        T, U = en.T, en.U
+        L = T - U
+        b = ca.vertcat(0, ca.gradient(L, q)) - ca.mtimes(ca.jacobian(ca.gradient(L, xd), q), qd)
+
+    omega = ca.DM(modes.P**2) * ca.sqrt(P["EI"] / (arm.rho * arm.length**4))
+    Qq = -2 * P["damping"] * omega * arm.mass * arm.length**2 * qd
+    H = ca.mtimes(M[0, :], xd)                         # angular momentum = dL/d(theta_dot)
+    vib = U + 0.5 * ca.dot(qd, ca.mtimes(M[1:, 1:], qd))
+
+    kind = scene.drive.kind
+    u = ca.SX.sym("u", len(_drive_io(scene)))
+    has_i = _has_current_state(scene)
+    i = ca.SX.sym("current") if has_i else ca.SX(0)
+    th = ca.SX.sym("theta")
+    if kind == "angle":
+        thdd = u[2]
+        qdd = _flex_rows(M, b, Qq, thdd)
+        Tm = ca.mtimes(M[0, :], ca.vertcat(thdd, qdd)) - b[0] + P["B"] * thd
+        x = ca.vertcat(q, qd)
+        xdot = ca.vertcat(qd, qdd)
+        substitute_rate = True
+        names = tuple(f"q{k + 1}" for k in range(N)) + tuple(f"q{k + 1}_dot" for k in range(N))
+        cur = volt = ca.SX(math.nan)
+    else:
+        Tm, cur, volt, di = _motor_force(scene, P, thd, i, u[0])
+        Qth = Tm - P["B"] * thd
+        if fid.coupling:
+            xdd = ca.solve(M, b + ca.vertcat(Qth, Qq))
+            thdd, qdd = xdd[0], xdd[1:]
+        else:                                           # PRESCRIBED-HUB: theta follows the rigid model
+            thdd = Qth / M0[0, 0]
+            qdd = _flex_rows(M, b, Qq, thdd)
+        x = ca.vertcat(th, q, thd, qd, i) if has_i else ca.vertcat(th, q, thd, qd)
+        xdot = ca.vertcat(thd, qd, thdd, qdd, di) if has_i else ca.vertcat(thd, qd, thdd, qdd)
+        substitute_rate = False
+        names = (("theta",) + tuple(f"q{k + 1}" for k in range(N)) + ("theta_dot",)
+                 + tuple(f"q{k + 1}_dot" for k in range(N)) + (("current",) if has_i else ()))
+
+    signals = {"tip_deflection": en.tip_deflection, "tip_shortening": en.tip_shortening, "current": cur,
+               "voltage": volt, "torque": Tm, "energy": T + U, "angular_momentum": H,
+               "vibration_energy": vib, "max_slope_sq": en.max_slope_sq}
+    if substitute_rate:                                 # the hub rate is an input of the angle drive
+        xdot = ca.substitute(xdot, thd, u[1])
+        signals = {k: ca.substitute(v, thd, u[1]) for k, v in signals.items()}
+    output, out_names = _output_function(scene, x, u, p, signals)
+    ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+    lin = ca.Function("linearization", [p], [M0, ca.blockcat([[ca.SX(0), ca.SX.zeros(1, N)],
+                                                             [ca.SX.zeros(N, 1), K0]])], ["p"], ["M0", "K0"])
+    return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), modes, lin)
+
+
+def _flex_rows(M, b, Qq, thdd):
+    """q_ddot from the q rows with the hub acceleration given: M_qq q_ddot = b_q + Q_q - M_q,theta theta_ddot."""
+    return ca.solve(M[1:, 1:], b[1:] + Qq - M[1:, 0] * thdd)

@@ -1,0 +1,102 @@
+"""Kinematics and energies of the arm as CasADi SX expressions, one evaluation for any number of modes (spec §6.2).
+
+Everything is written once for the flexible levels LIN, NL4 and NLX; the level only picks the shortening function
+``f``, the curvature and the root-spring and payload-rotation forms. Integrals over the span use the Gauss rule of
+the quadrature tables; the cumulative shortening integral u(ζ_k) = l ∫_0^ζ_k f(v_s) dχ uses the spectral
+integration matrix ``C`` of those tables (the cheaper variant of the nested rule in spec §6.1).
+
+Symbols (SX column vectors): ``q`` and ``qd`` (N,) modal coordinates and rates (dimensionless, 1/s),
+``thd`` hub rate [rad/s]; parameters ``EI`` [N m^2] and ``I_H`` (hub + rotor inertia) [kg m^2].
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .modes import QuadratureTables
+from .scene import Scene
+
+
+@dataclass(frozen=True)
+class Energies:
+    """Symbolic energies [J] of one configuration: kinetic T (hub + arm + payload), potential U (arm + root)."""
+
+    T: ca.SX
+    U: ca.SX
+    tip_deflection: ca.SX     # v(l) [m], hub frame
+    tip_shortening: ca.SX     # u(l) [m]
+    tip_slope: ca.SX          # v_s(l) (dimensionless)
+    max_slope_sq: ca.SX       # max over the nodes of v_s^2 (validity of NLX needs < 1)
+
+
+def _shortening(x, level: str):
+    """f(v_s) with u = ∫ f(v_s) ds: quartic series (NL4) or exact 1 - sqrt(1 - x^2) without cancellation (NLX)."""
+    x2 = x * x
+    if level == "NL4":
+        return 0.5 * x2 + 0.125 * x2 * x2
+    return x2 / (1 + ca.sqrt(1 - x2))
+
+
+def _curvature_sq(vs, vss, level: str):
+    """kappa^2 per spec §2.3: v_ss^2 (LIN), v_ss^2 (1 + v_s^2) (NL4), v_ss^2 / (1 - v_s^2) (NLX)."""
+    if level == "LIN":
+        return vss * vss
+    if level == "NL4":
+        return vss * vss * (1 + vs * vs)
+    return vss * vss / (1 - vs * vs)
+
+
+def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Energies:
+    """Kinetic and potential energy of the flexible arm for level "LIN", "NL4" or "NLX" (spec §3, §6.2)."""
+    arm, hub, pay = scene.arm, scene.hub, scene.payload
+    l, rho, R = arm.length, arm.rho, hub.radius
+    eta = scene.root.eta
+    se, ce = np.sin(eta), np.cos(eta)
+
+    v = l * ca.mtimes(ca.DM(tab.phi), q)
+    vd = l * ca.mtimes(ca.DM(tab.phi), qd)
+    vs = ca.mtimes(ca.DM(tab.dphi), q)
+    vsd = ca.mtimes(ca.DM(tab.dphi), qd)
+    vss = ca.mtimes(ca.DM(tab.ddphi), q) / l
+    s = l * ca.DM(tab.zeta)
+    w = ca.DM(tab.w)
+
+    v_t = l * ca.dot(ca.DM(tab.phi_tip), q)
+    vd_t = l * ca.dot(ca.DM(tab.phi_tip), qd)
+    slope_t = ca.dot(ca.DM(tab.dphi_tip), q)
+    if level == "LIN":
+        u = ud = ca.SX.zeros(s.shape[0])
+        u_t = ud_t = ca.SX(0)
+    else:
+        f = _shortening(vs, level)
+        fd = ca.jtimes(f, q, qd)                       # d f(v_s)/dt, forward AD
+        u = l * ca.mtimes(ca.DM(tab.C), f)
+        ud = l * ca.mtimes(ca.DM(tab.C), fd)
+        u_t = l * ca.dot(w, f)
+        ud_t = l * ca.dot(w, fd)
+
+    def speed_sq(vv, vvd, ss, uu, uud):
+        Vx = R * thd * se - uud - thd * vv
+        Vy = R * thd * ce + vvd + thd * (ss - uu)
+        return Vx * Vx + Vy * Vy
+
+    T = 0.5 * I_H * thd**2 + 0.5 * rho * l * ca.dot(w, speed_sq(v, vd, s, u, ud))
+    if pay.mass > 0:
+        T += 0.5 * pay.mass * speed_sq(v_t, vd_t, l, u_t, ud_t)
+    if pay.inertia > 0:
+        slope_rate = ca.dot(ca.DM(tab.dphi_tip), qd)
+        psid_t = slope_rate if level == "LIN" else slope_rate / ca.sqrt(1 - slope_t**2)
+        T += 0.5 * pay.inertia * (thd + psid_t) ** 2
+
+    U = 0.5 * EI * l * ca.dot(w, _curvature_sq(vs, vss, level))
+    if not scene.root.clamped:
+        K_t = scene.root.K_e * EI / l
+        slope_0 = ca.dot(ca.DM(tab.dphi_root), q)
+        psi_0 = ca.asin(slope_0) if level == "NLX" else slope_0
+        U += 0.5 * K_t * psi_0**2
+
+    return Energies(T=T, U=U, tip_deflection=v_t, tip_shortening=u_t, tip_slope=slope_t,
+                    max_slope_sq=ca.mmax(vs * vs))
