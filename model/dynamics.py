@@ -43,7 +43,7 @@ def structure_key(scene: Scene) -> Scene:
     return dataclasses.replace(
         scene, name="structure", arm=dataclasses.replace(scene.arm, EI=1.0),
         hub=dataclasses.replace(scene.hub, mass=0.0, extra_inertia=0.0),
-        motor=type(scene.motor)(), limits=type(scene.limits)(),
+        motor=type(scene.motor)(L_a=1.0), limits=type(scene.limits)(),
         model=dataclasses.replace(scene.model, damping=0.0))
 
 
@@ -184,7 +184,7 @@ def _flexible_model(scene: Scene, p, P) -> Model:
     else:
         T, U = en.T, en.U
         L = T - U
-        b = ca.vertcat(0, ca.gradient(L, q)) - ca.mtimes(ca.jacobian(ca.gradient(L, xd), q), qd)
+        b = ca.vertcat(0, ca.gradient(L, q)) - ca.jtimes(ca.gradient(L, xd), q, qd)
 
     omega = ca.DM(modes.P**2) * ca.sqrt(P["EI"] / (arm.rho * arm.length**4))
     Qq = -2 * P["damping"] * omega * arm.mass * arm.length**2 * qd

@@ -1,0 +1,260 @@
+"""Forward simulation of a scene under a sampled drive signal with CasADi's SUNDIALS integrators (CVODES, IDAS).
+
+The drive signal is piecewise linear between its samples (``hold="linear"``) or held constant from each sample
+to the next (``hold="zoh"``), and held at its last value after the last sample. A repeated sample time marks a
+jump. The integrator is restarted at every jump (and at the end of the signal, where it kinks), never stepping
+over a discontinuity. Between restarts a linear signal is evaluated inside the right-hand side by a lookup on
+its samples, so CVODES keeps its step size across the (small) kinks of a finely sampled smooth signal.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .dynamics import Model, build_model
+from .errors import InputError, SimulationFailed
+from .scene import Scene
+
+DRIVE_COLUMNS = {"voltage": ("voltage",), "torque": ("torque",), "angle": ("theta", "theta_dot", "theta_ddot")}
+HOLDS = ("linear", "zoh")
+METHODS = ("cvodes", "idas")
+
+
+@dataclass(frozen=True)
+class DriveSignal:
+    """A sampled drive signal: times t [s] (shape (n,), non-decreasing, a repeated time is a jump) and
+    values (shape (n, nu)) in the drive's units, with the hold between samples ("linear" or "zoh")."""
+
+    t: np.ndarray
+    values: np.ndarray
+    hold: str = "linear"
+    names: tuple[str, ...] = ("voltage",)
+
+    def __post_init__(self):
+        t = np.asarray(self.t, dtype=float)
+        v = np.asarray(self.values, dtype=float)
+        if v.ndim == 1:
+            v = v[:, None]
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "values", v)
+        if t.ndim != 1 or t.size < 1:
+            raise InputError("drive signal: t must be a non-empty 1-D array")
+        if v.shape != (t.size, len(self.names)):
+            raise InputError(f"drive signal: values have shape {v.shape}, expected ({t.size}, {len(self.names)})")
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+            raise InputError("drive signal: t and values must be finite (no NaN or inf)")
+        if np.any(np.diff(t) < 0):
+            raise InputError("drive signal: t must be non-decreasing")
+        if t.size > 2 and np.any((np.diff(t)[:-1] == 0) & (np.diff(t)[1:] == 0)):
+            raise InputError("drive signal: at most two samples may share a time (a jump)")
+        if self.hold not in HOLDS:
+            raise InputError(f"drive signal: hold must be one of {HOLDS}, got {self.hold!r}")
+
+    def __call__(self, t) -> np.ndarray:
+        """Signal values at times t (shape (len(t), nu)); right-continuous at jumps."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self.hold == "zoh":
+            idx = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1)
+            return self.values[idx]
+        out = np.empty((t.size, self.values.shape[1]))
+        for j in range(out.shape[1]):
+            # right-continuous at a jump: interpolate on the samples with the earlier of each pair removed
+            keep = np.r_[np.diff(self.t) > 0, True]
+            out[:, j] = np.interp(t, self.t[keep], self.values[keep, j])
+        return out
+
+    def breakpoints(self) -> np.ndarray:
+        """Times where the integrator must restart: jumps, the last sample, and every sample of a ZOH signal."""
+        if self.hold == "zoh":
+            return np.unique(self.t)
+        jumps = self.t[1:][np.diff(self.t) == 0]
+        return np.unique(np.r_[jumps, self.t[-1]])
+
+    @classmethod
+    def from_csv(cls, path: str | Path, drive_kind: str, hold: str = "linear") -> "DriveSignal":
+        """Read a CSV with a header row: column ``t`` and the drive's columns (see DRIVE_COLUMNS)."""
+        names = DRIVE_COLUMNS[drive_kind]
+        try:
+            with open(path, newline="") as fh:
+                rows = list(csv.reader(fh))
+        except OSError as exc:
+            raise InputError(f"input file {path}: {exc.strerror}") from None
+        if not rows:
+            raise InputError(f"input file {path}: empty")
+        header = [h.strip() for h in rows[0]]
+        missing = [c for c in ("t",) + names if c not in header]
+        if missing:
+            raise InputError(f"input file {path}: missing column(s) {', '.join(missing)} for a {drive_kind} drive "
+                             f"(has {', '.join(header)})")
+        cols = [header.index(c) for c in ("t",) + names]
+        try:
+            data = np.array([[float(r[c]) for c in cols] for r in rows[1:] if r], dtype=float)
+        except (ValueError, IndexError) as exc:
+            raise InputError(f"input file {path}: non-numeric or missing value ({exc})") from None
+        if data.size == 0:
+            raise InputError(f"input file {path}: no data rows")
+        return cls(data[:, 0], data[:, 1:], hold=hold, names=names)
+
+    def to_csv(self, path: str | Path) -> None:
+        """Write the samples with a header row ``t,<names>``."""
+        _write_csv(path, ("t",) + self.names, np.column_stack([self.t, self.values]))
+
+
+def _write_csv(path, header, data) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows([[f"{v:.10g}" for v in row] for row in data])
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A simulation result: times t [s] (n,), states x (n, nx), outputs y (n, ny), the drive u (n, nu)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    state_names: tuple[str, ...]
+    output_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    success: bool
+    message: str
+    stats: dict = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A signal by name: a state, an output or an input (shape (n,))."""
+        for names, data in ((self.state_names, self.x), (self.output_names, self.y), (self.input_names, self.u)):
+            if name in names:
+                return data[:, names.index(name)]
+        raise KeyError(f"no signal {name!r} (states {self.state_names}, outputs {self.output_names})")
+
+    CSV_COLUMNS = ("t", "theta", "theta_dot", "tip_deflection", "tip_shortening", "current", "voltage", "torque",
+                   "energy")
+
+    def to_csv(self, path: str | Path) -> None:
+        """Write the public columns that apply (t, theta, theta_dot, tip_deflection, tip_shortening, current,
+        voltage, torque, energy), then every modal coordinate."""
+        cols = [c for c in self.CSV_COLUMNS if c == "t" or self._has(c)]
+        extra = [n for n in self.state_names if n not in cols]
+        data = np.column_stack([self.t if c == "t" else self[c] for c in cols + extra])
+        _write_csv(path, cols + extra, data)
+
+    def _has(self, name):
+        return name in self.state_names or name in self.output_names or name in self.input_names
+
+
+@functools.lru_cache(maxsize=256)
+def _integrator(ode: ca.Function, nu: int, grid: tuple[float, ...], method: str, lookup_n: int,
+                rtol: float, atol: float, max_step: float):
+    """A cached CasADi integrator over ``grid`` (t0 first). With lookup_n > 0 the drive is a linear lookup on
+    lookup_n samples passed as parameters; otherwise it is a piecewise-constant control on the grid."""
+    nx = ode.size1_in(0)
+    np_ = ode.size1_in(2)
+    x, t, p = ca.MX.sym("x", nx), ca.MX.sym("t"), ca.MX.sym("p", np_)
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 200000}
+    if max_step > 0:
+        opts["max_step_size"] = max_step
+    if lookup_n > 0:
+        tk, vk = ca.MX.sym("tk", lookup_n), ca.MX.sym("vk", lookup_n, nu)
+        lookup = ca.interpolant("drive", "linear", [lookup_n], nu)   # parametric grid and values
+        u = lookup(t, tk, ca.vec(vk.T))
+        dae = {"x": x, "t": t, "p": ca.vertcat(p, tk, ca.vec(vk)), "ode": ode(x, u, p)}
+    else:
+        u = ca.MX.sym("u", nu)
+        dae = {"x": x, "t": t, "u": u, "p": p, "ode": ode(x, u, p)}
+    return ca.integrator("sim", method, dae, grid[0], list(grid[1:]), opts)
+
+
+def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *, t_out=None,
+             x0=None, p=None, rtol: float = 1e-8, atol: float = 1e-10, method: str = "cvodes",
+             max_step: float = 0.0, raise_on_failure: bool = False) -> Trajectory:
+    """Integrate the scene's dynamics under ``signal`` from t = 0 to ``t_end`` [s].
+
+    t_out: output times (default 1 ms grid); x0: initial state (default rest at theta = 0);
+    p: parameter vector (default the scene's). Returns a Trajectory; on integrator failure ``success`` is False
+    and the message says why (or SimulationFailed is raised with ``raise_on_failure``).
+    """
+    model = scene_or_model if isinstance(scene_or_model, Model) else build_model(scene_or_model)
+    if method not in METHODS:
+        raise InputError(f"method must be one of {METHODS}, got {method!r}")
+    if not (np.isfinite(t_end) and t_end > 0):
+        raise InputError(f"t_end must be a positive finite time, got {t_end!r}")
+    if signal.values.shape[1] != model.nu:
+        raise InputError(f"drive signal has {signal.values.shape[1]} column(s) {signal.names}, the "
+                         f"{model.scene.drive.kind} drive needs {model.input_names}")
+    t_out = np.linspace(0, t_end, int(round(t_end * 1000)) + 1) if t_out is None else np.asarray(t_out, float)
+    x = model.rest_state() if x0 is None else np.asarray(x0, dtype=float).copy()
+    p = model.p if p is None else np.asarray(p, dtype=float)
+    cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
+    bounds = np.r_[0.0, cuts, t_end]
+    xs, ts, start = [x[None, :]], [np.array([0.0])], time.perf_counter()
+    success, message, n_steps = True, "ok", 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        inside = t_out[(t_out > a) & (t_out < b)]
+        if signal.hold == "zoh":
+            grid = np.unique(np.r_[a, signal.t[(signal.t > a) & (signal.t < b)], inside, b])
+            F = _integrator(model.ode, model.nu, tuple(grid), method, 0, rtol, atol, max_step)
+            u = signal(grid[:-1]).T
+            args = dict(x0=x, p=p, u=u)
+        else:
+            grid = np.r_[a, inside, b]
+            seg = _segment_samples(signal, a, b)
+            F = _integrator(model.ode, model.nu, tuple(grid), method, seg[0].size, rtol, atol, max_step)
+            args = dict(x0=x, p=np.r_[p, seg[0], seg[1].T.ravel()])
+        try:
+            res = F(**args)
+        except RuntimeError as exc:
+            success, message = False, f"integrator failed in [{a:g}, {b:g}] s: {_first_line(exc)}"
+            break
+        xf = np.array(res["xf"]).T
+        n_steps += int(F.stats().get("nsteps", 0) or 0)
+        if not np.all(np.isfinite(xf)):
+            success, message = False, f"non-finite state in [{a:g}, {b:g}] s"
+            break
+        xs.append(xf)
+        ts.append(grid[1:])
+        x = xf[-1]
+    t_all, x_all = np.concatenate(ts), np.vstack(xs)
+    keep = np.isin(t_all, t_out)
+    t_all, x_all = t_all[keep], x_all[keep]
+    u_all = signal(t_all)
+    y_all = np.array(model.output.map(t_all.size)(x_all.T, u_all.T, p)).T
+    if success and "max_slope_sq" in model.output_names and model.scene.model.level == "NLX":
+        if np.max(y_all[:, model.output_index("max_slope_sq")]) >= 1:
+            success, message = False, "slope reached 90 deg: outside the exact model's validity"
+    stats = {"wall_time_s": time.perf_counter() - start, "segments": len(bounds) - 1, "nsteps": n_steps,
+             "method": method, "rtol": rtol, "atol": atol}
+    traj = Trajectory(t_all, x_all, y_all, u_all, model.state_names, model.output_names, model.input_names,
+                      success, message, stats)
+    if raise_on_failure and not success:
+        raise SimulationFailed(message)
+    return traj
+
+
+def _segment_samples(signal: DriveSignal, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+    """The signal's samples strictly inside (a, b) plus its values at a (right limit) and b (left limit)."""
+    inner = (signal.t > a) & (signal.t < b)
+    tk = np.r_[a, signal.t[inner], b]
+    left_b = signal(np.nextafter(b, -np.inf))[0] if b > signal.t[0] else signal(b)[0]
+    vk = np.vstack([signal(a), signal.values[inner], left_b])
+    return tk, vk
+
+
+def _first_line(exc: Exception) -> str:
+    lines = [ln for ln in str(exc).splitlines() if ln.strip()]
+    return lines[-1][:300] if lines else type(exc).__name__
+
+
+def write_summary(path: str | Path, summary: dict) -> None:
+    """Write a summary dict as pretty JSON (numpy scalars converted)."""
+    Path(path).write_text(json.dumps(summary, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+                          + "\n")
