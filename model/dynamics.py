@@ -135,7 +135,8 @@ def _output_function(scene, x, u, p, signals: dict) -> tuple[ca.Function, tuple[
     applies = {k: v for k, v in signals.items()
                if not (scene.drive.kind in ("torque", "angle") and k in ("current", "voltage"))}
     names = tuple(applies)
-    return ca.Function("output", [x, u, p], [ca.vertcat(*applies.values())], ["x", "u", "p"], ["y"]), names
+    return ca.Function("output", [x, u, p], [ca.vertcat(*applies.values())], ["x", "u", "p"], ["y"],
+                       {"cse": True}), names
 
 
 def _rigid_model(scene: Scene, p, P) -> Model:
@@ -155,7 +156,7 @@ def _rigid_model(scene: Scene, p, P) -> Model:
     output, out_names = _output_function(scene, x, u, p, {
         "tip_deflection": zero, "tip_shortening": zero, "current": cur, "voltage": volt, "torque": Tm,
         "energy": E, "angular_momentum": J * thd, "vibration_energy": zero, "max_slope_sq": zero})
-    ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+    ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"], {"cse": True})
     return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), None, None)
 
 
@@ -170,9 +171,9 @@ def _flexible_model(scene: Scene, p, P) -> Model:
     q, qd, thd = ca.SX.sym("q", N), ca.SX.sym("q_dot", N), ca.SX.sym("theta_dot")
     xd = ca.vertcat(thd, qd)
 
-    # Mechanics: T = ½ xdᵀ M(q) xd, L = T - U; LIN0 keeps M(0) and the quadratic U of LIN.
+    # Mechanics: M(q) xdd + h(q, xd) = -dU/dx + Q; LIN0 keeps M(0) and the quadratic U of LIN.
     en = energies(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"])
-    M = ca.hessian(en.T, xd)[0]
+    M, h = _inertia_terms(en, q, qd, thd, xd)
     zeros_q = ca.SX.zeros(N)
     M0 = ca.substitute(M, q, zeros_q)
     K0 = ca.substitute(ca.hessian(en.U, q)[0], q, zeros_q)
@@ -183,8 +184,7 @@ def _flexible_model(scene: Scene, p, P) -> Model:
         b = ca.vertcat(0, -ca.mtimes(K0, q))
     else:
         T, U = en.T, en.U
-        L = T - U
-        b = ca.vertcat(0, ca.gradient(L, q)) - ca.jtimes(ca.gradient(L, xd), q, qd)
+        b = -h - ca.vertcat(0, ca.gradient(U, q))
 
     omega = ca.DM(modes.P**2) * ca.sqrt(P["EI"] / (arm.rho * arm.length**4))
     Qq = -2 * P["damping"] * omega * arm.mass * arm.length**2 * qd
@@ -227,10 +227,31 @@ def _flexible_model(scene: Scene, p, P) -> Model:
         xdot = ca.substitute(xdot, thd, u[1])
         signals = {k: ca.substitute(v, thd, u[1]) for k, v in signals.items()}
     output, out_names = _output_function(scene, x, u, p, signals)
-    ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
+    ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"], {"cse": True})
     lin = ca.Function("linearization", [p], [M0, ca.blockcat([[ca.SX(0), ca.SX.zeros(1, N)],
                                                              [ca.SX.zeros(N, 1), K0]])], ["p"], ["M0", "K0"])
     return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), modes, lin)
+
+
+def _inertia_terms(en, q, qd, thd, xd):
+    """Mass matrix M(q) and velocity terms h(q, xd) of the kinetic energy, by AD of the point velocities.
+
+    These are Kane's form of the Euler–Lagrange equations of T = ½ Σ m |V|² + ½ Σ J ω² (identical to
+    d/dt dT/dxd - dT/dx, see tests): with A = dV/dxd (AD), the inertial acceleration of a point is
+    A xdd + (dA/dt) xd + theta_dot x V (the arm frame turns at theta_dot), so that
+    M = Aᵀ m A + Bᵀ J B and h = Aᵀ m ((dA/dt) xd + theta_dot x V) + Bᵀ J (dB/dt) xd, with B = dω/dxd.
+    This avoids second derivatives of the Lagrangian and keeps the expression graph small.
+    """
+    V = en.velocities
+    v = ca.vec(V)                                     # [Vx_1, Vy_1, Vx_2, Vy_2, ...]
+    m = ca.DM(np.repeat(en.masses, 2))
+    A = ca.jacobian(v, xd)
+    acc = ca.jtimes(v, q, qd) + ca.vec(ca.vertcat(-thd * V[1, :], thd * V[0, :]))
+    B = ca.jacobian(en.rates, xd)
+    J = en.inertias
+    M = ca.mtimes(A.T, A * ca.repmat(m, 1, A.shape[1])) + ca.mtimes(B.T, B * ca.repmat(J, 1, B.shape[1]))
+    h = ca.mtimes(A.T, m * acc) + ca.mtimes(B.T, J * ca.jtimes(en.rates, q, qd))
+    return M, h
 
 
 def _flex_rows(M, b, Qq, thdd):

@@ -22,10 +22,17 @@ from .scene import Scene
 
 @dataclass(frozen=True)
 class Energies:
-    """Symbolic energies [J] of one configuration: kinetic T (hub + arm + payload), potential U (arm + root)."""
+    """Symbolic energies [J] of one configuration: kinetic T (hub + arm + payload), potential U (arm + root),
+    and the kinetic energy's ingredients: velocities (2, n) [m/s] of n mass points (arm quadrature nodes, then the
+    payload) in arm-frame components, their masses (n,) [kg], and the rotary-inertia rates (k,) [rad/s] with their
+    inertias (k,) [kg m^2] (hub, then payload), so that T = ½ Σ m |V|² + ½ Σ J ω²."""
 
     T: ca.SX
     U: ca.SX
+    velocities: ca.SX
+    masses: np.ndarray
+    rates: ca.SX
+    inertias: ca.SX
     tip_deflection: ca.SX     # v(l) [m], hub frame
     tip_shortening: ca.SX     # u(l) [m]
     tip_slope: ca.SX          # v_s(l) (dimensionless)
@@ -78,18 +85,22 @@ def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_
         u_t = l * ca.dot(w, f)
         ud_t = l * ca.dot(w, fd)
 
-    def speed_sq(vv, vvd, ss, uu, uud):
-        Vx = R * thd * se - uud - thd * vv
-        Vy = R * thd * ce + vvd + thd * (ss - uu)
-        return Vx * Vx + Vy * Vy
+    def velocity(vv, vvd, ss, uu, uud):
+        return ca.horzcat(R * thd * se - uud - thd * vv, R * thd * ce + vvd + thd * (ss - uu)).T
 
-    T = 0.5 * I_H * thd**2 + 0.5 * rho * l * ca.dot(w, speed_sq(v, vd, s, u, ud))
+    V = [velocity(v, vd, s, u, ud)]
+    masses = [rho * l * tab.w]
+    rates, inertias = [thd], [I_H]
     if pay.mass > 0:
-        T += 0.5 * pay.mass * speed_sq(v_t, vd_t, l, u_t, ud_t)
+        V.append(velocity(v_t, vd_t, l, u_t, ud_t))
+        masses.append([pay.mass])
     if pay.inertia > 0:
         slope_rate = ca.dot(ca.DM(tab.dphi_tip), qd)
-        psid_t = slope_rate if level == "LIN" else slope_rate / ca.sqrt(1 - slope_t**2)
-        T += 0.5 * pay.inertia * (thd + psid_t) ** 2
+        rates.append(thd + (slope_rate if level == "LIN" else slope_rate / ca.sqrt(1 - slope_t**2)))
+        inertias.append(pay.inertia)
+    V, masses = ca.horzcat(*V), np.concatenate(masses)
+    rates, inertias = ca.vertcat(*rates), ca.vertcat(*inertias)
+    T = 0.5 * ca.dot(ca.DM(masses), ca.sum1(V * V).T) + 0.5 * ca.dot(inertias, rates * rates)
 
     U = 0.5 * EI * l * ca.dot(w, _curvature_sq(vs, vss, level))
     if not scene.root.clamped:
@@ -98,5 +109,5 @@ def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_
         psi_0 = ca.asin(slope_0) if level == "NLX" else slope_0
         U += 0.5 * K_t * psi_0**2
 
-    return Energies(T=T, U=U, tip_deflection=v_t, tip_shortening=u_t, tip_slope=slope_t,
+    return Energies(T=T, U=U, velocities=V, masses=masses, rates=rates, inertias=inertias, tip_deflection=v_t, tip_shortening=u_t, tip_slope=slope_t,
                     max_slope_sq=ca.mmax(vs * vs))

@@ -25,7 +25,8 @@ from .scene import Scene
 
 DRIVE_COLUMNS = {"voltage": ("voltage",), "torque": ("torque",), "angle": ("theta", "theta_dot", "theta_ddot")}
 HOLDS = ("linear", "zoh")
-METHODS = ("cvodes", "idas")
+METHODS = ("cvodes", "adams", "idas")
+"""Integrators: CVODES with BDF (stiff; default), CVODES with Adams–Moulton (non-stiff, high order), IDAS (BDF)."""
 
 
 @dataclass(frozen=True)
@@ -64,12 +65,8 @@ class DriveSignal:
         if self.hold == "zoh":
             idx = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, self.t.size - 1)
             return self.values[idx]
-        out = np.empty((t.size, self.values.shape[1]))
-        for j in range(out.shape[1]):
-            # right-continuous at a jump: interpolate on the samples with the earlier of each pair removed
-            keep = np.r_[np.diff(self.t) > 0, True]
-            out[:, j] = np.interp(t, self.t[keep], self.values[keep, j])
-        return out
+        # np.interp takes the later of two samples that share a time: right-continuous at a jump
+        return np.column_stack([np.interp(t, self.t, col) for col in self.values.T])
 
     def breakpoints(self) -> np.ndarray:
         """Times where the integrator must restart: jumps, the last sample, and every sample of a ZOH signal."""
@@ -161,6 +158,8 @@ def _integrator(ode: ca.Function, nu: int, grid: tuple[float, ...], method: str,
     np_ = ode.size1_in(2)
     x, t, p = ca.MX.sym("x", nx), ca.MX.sym("t"), ca.MX.sym("p", np_)
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 200000}
+    if method == "adams":
+        method, opts["linear_multistep_method"] = "cvodes", "adams"
     if max_step > 0:
         opts["max_step_size"] = max_step
     if lookup_n > 0:
@@ -244,7 +243,8 @@ def _segment_samples(signal: DriveSignal, a: float, b: float) -> tuple[np.ndarra
     """The signal's samples strictly inside (a, b) plus its values at a (right limit) and b (left limit)."""
     inner = (signal.t > a) & (signal.t < b)
     tk = np.r_[a, signal.t[inner], b]
-    left_b = signal(np.nextafter(b, -np.inf))[0] if b > signal.t[0] else signal(b)[0]
+    at_b = np.flatnonzero(signal.t == b)
+    left_b = signal.values[at_b[0]] if at_b.size else signal(b)[0]
     vk = np.vstack([signal(a), signal.values[inner], left_b])
     return tk, vk
 

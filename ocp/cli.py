@@ -16,6 +16,10 @@ from model.analysis import describe
 from model.errors import FlexarmError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.simulate import DriveSignal, simulate, write_summary
+from ocp.inverse import enforce_limits, rigid_design
+from ocp.profiles import PROFILE_KINDS, make_profile
+from ocp.report import design_figures
+from ocp.verify import verify
 
 
 def _cmd_presets(args) -> int:
@@ -58,6 +62,50 @@ def _cmd_simulate(args) -> int:
     return 0 if traj.success else 1
 
 
+def _cmd_design(args) -> int:
+    scene = load_scene(args.scene)
+    kw = {} if args.accel_fraction is None else {"accel_fraction": args.accel_fraction}
+    profile = make_profile(args.profile, np.radians(args.angle_deg), args.time, **kw)
+    vmax = scene.limits.vmax if args.vmax is None else args.vmax
+    imax = scene.limits.imax if args.imax is None else args.imax
+    design = rigid_design(scene, profile, dt=args.dt)
+    enforce_limits(scene, design, vmax, imax)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    design.signal.to_csv(out / "input.csv")
+    sim = {"rtol": args.rtol, "atol": args.atol}
+    runs = {"flexible": verify(scene, design.signal, profile.T, profile.theta_T, **sim)}
+    runs["flexible"].trajectory.to_csv(out / "trajectory.csv")
+    if scene.drive.kind != "angle":     # a prescribed hub angle has no rigid model: it is the profile itself
+        runs["rigid"] = verify(scene.with_model(rigid=True), design.signal, profile.T, profile.theta_T, **sim)
+        runs["rigid"].trajectory.to_csv(out / "trajectory_rigid.csv")
+    design_figures(out, design.signal, runs, profile.T, profile.theta_T)
+    flex, rigid = runs["flexible"], runs.get("rigid")
+    summary = {"scene": scene.name, "level": scene.model.level, "drive": scene.drive.kind,
+               "profile": profile.kind, "angle_deg": args.angle_deg, "time": profile.T, "dt": args.dt,
+               "vmax": vmax, "imax": imax, **design.to_dict(), **flex.metrics.to_dict(),
+               "rigid_final_angle_error": None if rigid is None else rigid.metrics.final_angle_error,
+               "success": all(v.success for v in runs.values()),
+               "flexible": flex.to_dict(), "rigid": None if rigid is None else rigid.to_dict()}
+    write_summary(out / "summary.json", summary)
+    _print_design_table(summary, runs)
+    print(f"wrote {out}/input.csv, trajectory.csv, summary.json and figures")
+    return 0 if summary["success"] else 1
+
+
+def _print_design_table(summary: dict, runs: dict) -> None:
+    print(f"{summary['profile']} slew of {summary['angle_deg']:g} deg in {summary['time']:g} s on "
+          f"{summary['scene']} ({summary['drive']} drive)")
+    print("  rigid design: " + ", ".join(f"{k} = {summary[k]:.4g}" for k in ("peak_voltage", "peak_current",
+                                                                          "peak_torque") if summary[k] is not None))
+    rows = ("final_angle_error", "peak_tip_deflection", "residual_amplitude", "residual_frequency_hz",
+            "current_residual_frequency_hz", "theta_rest")
+    print(f"  {'':<30}" + "".join(f"{label:>14}" for label in runs))
+    for row in rows:
+        cells = [getattr(v.metrics, row) for v in runs.values()]
+        print(f"  {row:<30}" + "".join(f"{'-':>14}" if c is None else f"{c:>14.6g}" for c in cells))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -72,10 +120,24 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--t-end", type=float, required=True, help="end time [s]")
     sim.add_argument("--out", required=True, help="output folder")
     sim.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="interpolation between samples")
-    sim.add_argument("--method", choices=("cvodes", "idas"), default="cvodes")
+    sim.add_argument("--method", choices=("cvodes", "adams", "idas"), default="cvodes")
     sim.add_argument("--rtol", type=float, default=1e-8)
     sim.add_argument("--atol", type=float, default=1e-10)
     sim.set_defaults(func=_cmd_simulate)
+    des = sub.add_parser("design", help="rigid inverse-dynamics design of a slew, verified on the flexible and rigid "
+                                        "models over [0, 2T]")
+    des.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
+    des.add_argument("--angle-deg", type=float, default=45.0, help="slew angle theta_T [deg] (default 45)")
+    des.add_argument("--time", type=float, default=4.0, help="slew time T [s] (default 4)")
+    des.add_argument("--profile", choices=PROFILE_KINDS, default="cycloidal")
+    des.add_argument("--accel-fraction", type=float, help="acceleration fraction of the trapezoidal profile")
+    des.add_argument("--vmax", type=float, help="voltage limit [V] (default: the scene's limits.vmax)")
+    des.add_argument("--imax", type=float, help="current limit [A] (default: the scene's limits.imax)")
+    des.add_argument("--dt", type=float, default=1e-3, help="sample step of input.csv [s] (default 1 ms)")
+    des.add_argument("--out", required=True, help="output folder")
+    des.add_argument("--rtol", type=float, default=1e-8)
+    des.add_argument("--atol", type=float, default=1e-10)
+    des.set_defaults(func=_cmd_design)
     return parser
 
 

@@ -1,0 +1,104 @@
+"""Figures of verified runs (matplotlib, Agg backend), saved as PNG. Plotting only: no physics here.
+
+``design_figures(out_dir, signal, runs, T)`` draws, for one or more labelled runs (``ocp.verify.Verification``)
+of the same drive ``signal``: the input, hub angle, hub velocity, tip deflection, armature current, and the
+amplitude spectra (``ocp.verify.spectrum``) of the tip deflection and of the current over the residual window
+[T, 2T] with each run's dominant residual frequency marked.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+
+from model.simulate import DriveSignal  # noqa: E402
+from ocp.verify import spectrum  # noqa: E402
+
+UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current": "A", "voltage": "V",
+         "torque": "N m", "theta_ddot": "rad/s^2"}
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _axes(title: str, xlabel: str, ylabel: str):
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def plot_signal(path: Path, signal: DriveSignal, T: float) -> Path:
+    """The drive signal's samples (jumps drawn as vertical steps) and its held last value up to 2T, with the
+    slew end T [s] marked."""
+    fig, ax = _axes("drive input", "t [s]", ", ".join(f"{n} [{UNITS.get(n, '-')}]" for n in signal.names))
+    t = np.r_[signal.t, max(2 * T, signal.t[-1])]
+    for j, name in enumerate(signal.names):
+        ax.plot(t, np.r_[signal.values[:, j], signal.values[-1, j]], label=name)
+    ax.axvline(T, color="k", lw=0.8, ls=":")
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_runs(path: Path, name: str, runs: dict, T: float, reference: float | None = None) -> Path | None:
+    """Signal ``name`` of every run that has it against time; ``reference`` draws a horizontal line (e.g.
+    the target angle). None (no file) when no run has the signal."""
+    have = {label: v.trajectory for label, v in runs.items() if _has(v.trajectory, name)}
+    if not have:
+        return None
+    fig, ax = _axes(name, "t [s]", f"{name} [{UNITS.get(name, '-')}]")
+    for label, traj in have.items():
+        ax.plot(traj.t, traj[name], label=label)
+    if reference is not None:
+        ax.axhline(reference, color="k", lw=0.8, ls="--", label="target")
+    ax.axvline(T, color="k", lw=0.8, ls=":")
+    ax.legend()
+    return _save(fig, path)
+
+
+def plot_spectrum(path: Path, name: str, runs: dict, T: float, marks: dict) -> Path | None:
+    """Amplitude spectrum of ``name`` over [T, 2T] per run; ``marks`` maps run label -> frequency [Hz] (or
+    None) drawn as a dashed line. None when no run has a residual of that signal."""
+    have = {label: v.trajectory for label, v in runs.items() if _has(v.trajectory, name) and marks.get(label)}
+    if not have:
+        return None
+    fig, ax = _axes(f"spectrum of {name} over [T, 2T]", "f [Hz]", f"|{name}| [{UNITS.get(name, '-')}]")
+    f_top = 0.0
+    for label, traj in have.items():
+        window = (traj.t >= T) & (traj.t <= 2 * T)
+        f, amp = spectrum(traj.t[window], traj[name][window])
+        line, = ax.plot(f, amp, label=label)
+        ax.axvline(marks[label], color=line.get_color(), ls="--", lw=0.9, label=f"{label}: {marks[label]:.3f} Hz")
+        f_top = max(f_top, marks[label])
+    ax.set_xlim(0, 3 * f_top)
+    ax.legend()
+    return _save(fig, path)
+
+
+def _has(traj, name: str) -> bool:
+    return name in traj.state_names + traj.output_names + traj.input_names
+
+
+def design_figures(out_dir: str | Path, signal: DriveSignal, runs: dict, T: float, theta_T: float) -> list[Path]:
+    """Write the design figures into ``out_dir``; ``runs`` maps a label to a Verification. Returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [plot_signal(out / "input.png", signal, T),
+             plot_runs(out / "theta.png", "theta", runs, T, reference=theta_T),
+             plot_runs(out / "theta_dot.png", "theta_dot", runs, T),
+             plot_runs(out / "tip_deflection.png", "tip_deflection", runs, T),
+             plot_runs(out / "current.png", "current", runs, T),
+             plot_spectrum(out / "spectrum_tip_deflection.png", "tip_deflection", runs, T,
+                           {k: v.metrics.residual_frequency_hz for k, v in runs.items()}),
+             plot_spectrum(out / "spectrum_current.png", "current", runs, T,
+                           {k: v.metrics.current_residual_frequency_hz for k, v in runs.items()})]
+    return [p for p in paths if p is not None]

@@ -1,0 +1,214 @@
+"""Verification of any drive signal on any scene, and the manoeuvre metrics of spec §10.3.
+
+This module knows nothing of how a signal was designed (rigid inverse dynamics, shaping, optimisation): it takes
+a scene, a sampled ``DriveSignal``, the slew time ``T`` [s] and the target angle ``theta_T`` [rad], simulates over
+[0, 2T] (or ``t_end``) and measures the result. The residual window is [T, 2T].
+
+Spectra are amplitude spectra of a Hann-windowed, detrended, zero-padded window (a sinusoid of amplitude A gives a
+peak of about A); the dominant frequency is the largest peak above the lowest resolvable frequency, refined by
+parabolic interpolation of log |Y| over the peak's three bins. The FFT resolution of a window of length T_w is
+1/T_w.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import scipy.signal
+
+from model.scene import Scene
+from model.simulate import DriveSignal, Trajectory, simulate
+
+_NEGLIGIBLE = 1e-6   # a residual below this fraction of the signal's peak over the run has no frequency
+_PAD = 8             # zero padding factor of the spectra
+
+
+def spectrum(t, y, window: str = "hann", detrend: str = "linear", pad: int = _PAD) -> tuple[np.ndarray, np.ndarray]:
+    """One-sided amplitude spectrum of y(t) over the span of ``t``.
+
+    t [s] (n,), increasing (resampled to a uniform grid of the median step if it is not uniform); y (n,) in
+    any unit. The mean (``detrend="constant"``) or the least-squares line (``"linear"``) is removed, the
+    ``window`` (a scipy.signal window name) applied, and the FFT zero-padded ``pad`` times. Returns
+    (f [Hz], |Y| [unit of y]) of shape (m,), scaled so that a sinusoid of amplitude A peaks at ~A.
+    """
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    dt = float(np.median(np.diff(t)))
+    n = int(round((t[-1] - t[0]) / dt)) + 1
+    tu = t[0] + dt * np.arange(n)
+    yu = np.interp(tu, t, y)
+    yu = scipy.signal.detrend(yu, type=detrend)
+    w = scipy.signal.get_window(window, n, fftbins=False)
+    nfft = int(2 ** math.ceil(math.log2(n * pad)))
+    Y = np.fft.rfft(yu * w, nfft)
+    return np.fft.rfftfreq(nfft, dt), 2.0 * np.abs(Y) / np.sum(w)
+
+
+def peak_frequency(f: np.ndarray, amplitude: np.ndarray, f_min: float = 0.0) -> float | None:
+    """Frequency [Hz] of the largest spectral peak above ``f_min`` [Hz], parabolically interpolated (log |Y|)
+    over three bins; None if the spectrum is zero there."""
+    above = np.flatnonzero(f > f_min)
+    if above.size < 3 or not np.any(amplitude[above] > 0):
+        return None
+    k = above[int(np.argmax(amplitude[above]))]
+    if k in (above[0], above[-1]):
+        return float(f[k])
+    a, b, c = np.log(np.maximum(amplitude[k - 1:k + 2], np.finfo(float).tiny))
+    denom = a - 2 * b + c
+    shift = 0.5 * (a - c) / denom if denom < 0 else 0.0
+    return float(f[k] + shift * (f[1] - f[0]))
+
+
+def dominant_frequency(t, y, scale: float | None = None) -> float | None:
+    """Dominant frequency [Hz] of y over the span of t (linear trend removed, Hann window, interpolated peak).
+
+    Frequencies below one FFT bin 1/T_w are not resolvable and are skipped. Returns None when the detrended
+    signal's peak-to-peak is below 1e-6 of ``scale`` (default: max |y| over the window): no residual.
+    """
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    rest = scipy.signal.detrend(y, type="linear")
+    scale = float(np.max(np.abs(y))) if scale is None else scale
+    if not np.ptp(rest) > _NEGLIGIBLE * scale:
+        return None
+    f, amp = spectrum(t, y)
+    return peak_frequency(f, amp, f_min=1.0 / (t[-1] - t[0]))
+
+
+def zero_crossing_frequency(t, y) -> float | None:
+    """Frequency [Hz] from the zero crossings t_1 < ... < t_n of y - mean: (n - 1) / (2 (t_n - t_1)) (spec §10.3).
+
+    Crossing times are linearly interpolated; None with fewer than 2 crossings.
+    """
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float) - np.mean(y)
+    k = np.flatnonzero(np.sign(y[:-1]) * np.sign(y[1:]) < 0)
+    if k.size < 2:
+        return None
+    tc = t[k] - y[k] * (t[k + 1] - t[k]) / (y[k + 1] - y[k])
+    return float((tc.size - 1) / (2.0 * (tc[-1] - tc[0])))
+
+
+@dataclass(frozen=True)
+class ResidualMetrics:
+    """Manoeuvre metrics of spec §10.3 (SI units; None where a signal is absent or has no residual).
+
+    residual_amplitude [m]: (max - min)/2 of tip_deflection over [T, 2T]; residual_frequency_hz: FFT peak of it;
+    residual_frequency_zc_hz: zero-crossing estimate; peak_tip_deflection [m]: max |tip_deflection| on [0, T];
+    angle_error_T, final_angle_error [rad]: theta - theta_T at T and at 2T (the window end);
+    current_residual_frequency_hz: FFT peak of the armature current over [T, 2T] (trend removed);
+    theta_rest [rad]: the rest angle the hub will reach (spec §9 property 2), evaluated at the window end,
+    and theta_rest_spread [rad]: its max - min over [T, 2T] (0 for an exact integration).
+    """
+
+    residual_amplitude: float
+    residual_frequency_hz: float | None
+    residual_frequency_zc_hz: float | None
+    peak_tip_deflection: float
+    angle_error_T: float
+    final_angle_error: float
+    current_residual_frequency_hz: float | None
+    theta_rest: float | None
+    theta_rest_spread: float | None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def rest_angle(traj: Trajectory, scene: Scene) -> np.ndarray | None:
+    """theta_rest(t) = theta + (H + k_t L_a i / R_a) / (B + k_t k_e / R_a) [rad] (spec §9 property 2), shape (n,).
+
+    Valid where the drive is zero (after the slew): the angle at which the hub comes to rest. For a torque drive
+    the motor terms vanish (theta + H/B); None when B = 0 there (the hub never stops), or for an angle drive.
+    H is the trajectory's ``angular_momentum`` output [kg m^2/s], i its ``current`` [A].
+    """
+    m, kind = scene.motor, scene.drive.kind
+    H = traj["angular_momentum"]
+    if kind == "voltage":
+        k_t, k_e = m.torque_constant, m.emf_constant
+        L_a = m.L_a if scene.model.inductance else 0.0
+        return traj["theta"] + (H + k_t * L_a * traj["current"] / m.R_a) / (m.B + k_t * k_e / m.R_a)
+    if kind == "torque" and m.B > 0:
+        return traj["theta"] + H / m.B
+    return None
+
+
+def residual_metrics(traj: Trajectory, T: float, theta_T: float, scene: Scene | None = None,
+                     t_end: float | None = None) -> ResidualMetrics:
+    """Metrics of a trajectory for a slew of ``theta_T`` [rad] in ``T`` [s]; residual window [T, t_end]
+    (default 2T, clipped to the trajectory). ``scene`` (optional) enables theta_rest."""
+    t = traj.t
+    t_end = min(2.0 * T if t_end is None else t_end, float(t[-1]))
+    tol = 1e-9 * T
+    slew, window = t <= T + tol, (t >= T - tol) & (t <= t_end + tol)
+    tw = t[window]
+    names = traj.state_names + traj.output_names
+    tip = traj["tip_deflection"] if "tip_deflection" in names else np.zeros_like(t)
+    theta = traj["theta"]   # a state, or the input of an angle drive
+    tip_scale = float(np.max(np.abs(tip)))
+    current_f = None
+    if "current" in names and np.all(np.isfinite(traj["current"])):
+        current = traj["current"]
+        current_f = dominant_frequency(tw, current[window], scale=float(np.max(np.abs(current))))
+    rest = rest_angle(traj, scene) if scene is not None else None
+    return ResidualMetrics(
+        residual_amplitude=float(np.ptp(tip[window]) / 2.0),
+        residual_frequency_hz=dominant_frequency(tw, tip[window], scale=tip_scale) if tip_scale > 0 else None,
+        residual_frequency_zc_hz=(zero_crossing_frequency(tw, tip[window])
+                                  if np.ptp(tip[window]) > _NEGLIGIBLE * tip_scale else None),
+        peak_tip_deflection=float(np.max(np.abs(tip[slew]))),
+        angle_error_T=float(np.interp(T, t, theta) - theta_T),
+        final_angle_error=float(np.interp(t_end, t, theta) - theta_T),
+        current_residual_frequency_hz=current_f,
+        theta_rest=None if rest is None else float(np.interp(t_end, t, rest)),
+        theta_rest_spread=None if rest is None else float(np.ptp(rest[window])),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Verification:
+    """A drive signal checked on a scene: the trajectory and its metrics.
+
+    peak_voltage [V], peak_current [A], peak_torque [N m]: max |.| over the run (the input's samples included,
+    so a jump's left limit counts); None where the model has no such signal.
+    """
+
+    scene: Scene
+    T: float
+    theta_T: float
+    metrics: ResidualMetrics
+    peak_voltage: float | None
+    peak_current: float | None
+    peak_torque: float | None
+    trajectory: Trajectory
+
+    @property
+    def success(self) -> bool:
+        return self.trajectory.success
+
+    def to_dict(self) -> dict:
+        """Scalars (for summary.json)."""
+        return {"scene": self.scene.name, "level": self.scene.model.level, "success": self.success,
+                "message": self.trajectory.message, "T": self.T, "theta_T": self.theta_T,
+                "peak_voltage": self.peak_voltage, "peak_current": self.peak_current,
+                "peak_torque": self.peak_torque, **self.metrics.to_dict()}
+
+
+def _peak(traj: Trajectory, signal: DriveSignal, name: str, t_end: float) -> float | None:
+    values = []
+    if name in traj.state_names + traj.output_names + traj.input_names:
+        values.append(np.abs(traj[name]))
+    if name in signal.names:
+        values.append(np.abs(signal.values[signal.t <= t_end, signal.names.index(name)]))
+    values = [v[np.isfinite(v)] for v in values]
+    return float(max(np.max(v) for v in values)) if values and any(v.size for v in values) else None
+
+
+def verify(scene: Scene, signal: DriveSignal, T: float, theta_T: float, t_end: float | None = None,
+           **simulate_options) -> Verification:
+    """Simulate ``signal`` on ``scene`` over [0, t_end] (default 2T) [s] and measure it against a slew of
+    ``theta_T`` [rad] in ``T`` [s]. ``simulate_options`` go to ``model.simulate.simulate`` (rtol, atol, ...)."""
+    t_end = 2.0 * T if t_end is None else t_end
+    traj = simulate(scene, signal, t_end, **simulate_options)
+    metrics = residual_metrics(traj, T, theta_T, scene, t_end)
+    return Verification(scene, T, theta_T, metrics, _peak(traj, signal, "voltage", t_end),
+                        _peak(traj, signal, "current", t_end), _peak(traj, signal, "torque", t_end), traj)

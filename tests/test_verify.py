@@ -1,0 +1,116 @@
+"""Verification and residual metrics (spec §10.3): synthetic signals with known answers, and the em-Ke0.2 slew."""
+
+import math
+
+import numpy as np
+import pytest
+
+from model.analysis import coupled_frequencies
+from model.dynamics import build_model
+from model.scene import load_scene
+from model.simulate import Trajectory
+from ocp.inverse import rigid_design
+from ocp.profiles import make_profile
+from ocp.verify import residual_metrics, spectrum, verify, zero_crossing_frequency
+
+T, THETA_T = 4.0, math.pi / 4
+
+
+def synthetic(t, theta, tip, current=None) -> Trajectory:
+    """A hand-made Trajectory with states (theta, theta_dot) and outputs tip_deflection (, current)."""
+    outputs = [tip] + ([] if current is None else [current])
+    names = ("tip_deflection",) + (() if current is None else ("current",))
+    return Trajectory(t, np.column_stack([theta, np.gradient(theta, t)]), np.column_stack(outputs),
+                      np.zeros((t.size, 1)), ("theta", "theta_dot"), names, ("voltage",), True, "ok")
+
+
+def test_residual_metrics_recover_a_known_sinusoid():
+    """tip = A sin(2 pi f t): half peak-to-peak A, FFT and zero-crossing frequencies f within the 1/T resolution;
+    the current's offset and trend are removed before its spectrum is searched."""
+    A, f, fc, eps = 2e-3, 3.3, 5.7, 1e-4
+    t = np.linspace(0.0, 2 * T, 8001)
+    theta = THETA_T * np.minimum(t / T, 1.0) + eps * np.sin(2 * np.pi * f * t)
+    tip = A * np.sin(2 * np.pi * f * t)
+    current = 2.0 + 0.5 * t + 0.01 * np.sin(2 * np.pi * fc * t)
+    m = residual_metrics(synthetic(t, theta, tip, current), T, THETA_T)
+    assert m.residual_amplitude == pytest.approx(A, rel=1e-4)
+    assert abs(m.residual_frequency_hz - f) < 1 / T
+    assert abs(m.residual_frequency_zc_hz - f) < 1e-2   # biased a little by the mean of a non-integer period count
+    assert abs(m.current_residual_frequency_hz - fc) < 1 / T
+    assert m.peak_tip_deflection == pytest.approx(A, rel=1e-4)
+    assert m.angle_error_T == pytest.approx(eps * math.sin(2 * math.pi * f * T), abs=1e-12)
+    assert m.final_angle_error == pytest.approx(eps * math.sin(2 * math.pi * f * 2 * T), abs=1e-12)
+    assert m.theta_rest is None   # no scene: no motor to evaluate it with
+
+
+def test_spectrum_peak_has_the_sinusoid_amplitude():
+    t = np.linspace(T, 2 * T, 4001)
+    f, amp = spectrum(t, 0.3 * np.cos(2 * np.pi * 7.25 * t) + 1.0, detrend="constant")
+    k = np.argmax(amp)
+    assert abs(f[k] - 7.25) < 1 / T and amp[k] == pytest.approx(0.3, rel=0.02)
+
+
+def test_zero_crossing_frequency_of_a_sinusoid():
+    t = np.linspace(0, 3, 30001)
+    assert zero_crossing_frequency(t, np.sin(2 * np.pi * 2.2 * t + 0.3) + 5.0) == pytest.approx(2.2, rel=1e-4)
+
+
+def test_no_residual_has_no_frequency():
+    t = np.linspace(0.0, 2 * T, 801)
+    m = residual_metrics(synthetic(t, THETA_T * np.minimum(t / T, 1.0), np.zeros_like(t)), T, THETA_T)
+    assert m.residual_amplitude == 0.0 and m.residual_frequency_hz is None and m.residual_frequency_zc_hz is None
+
+
+@pytest.fixture(scope="module")
+def em_runs():
+    """pi/4 in 4 s on em-Ke0.2 (root spring K_e = 0.2): the rigid design verified on the flexible and rigid models."""
+    scene = load_scene("em-Ke0.2")
+    design = rigid_design(scene, make_profile("cycloidal", THETA_T, T))
+    return (scene, design, verify(scene, design.signal, T, THETA_T),
+            verify(scene.with_model(rigid=True), design.signal, T, THETA_T, rtol=1e-10, atol=1e-12))
+
+
+def test_current_spectrum_shows_the_tip_vibration_frequency(em_runs):
+    """The electromechanical paper's claim: the armature current's dominant residual frequency equals the tip
+    deflection's (within the 1/T FFT resolution), and both are the coupled (free-hub) arm frequency."""
+    scene, _, flex, _ = em_runs
+    m = flex.metrics
+    assert abs(m.current_residual_frequency_hz - m.residual_frequency_hz) < 1 / T
+    f_coupled = coupled_frequencies(build_model(scene))[0] / (2 * math.pi)
+    assert abs(m.residual_frequency_hz - f_coupled) < 1 / T
+    assert abs(m.residual_frequency_zc_hz - m.residual_frequency_hz) < 1 / T
+
+
+def test_flexible_model_does_not_end_at_target_but_rigid_does(em_runs):
+    """The rigid design leaves the flexible arm ringing: the hub angle oscillates about its rest angle by far
+    more than the rigid model's 1e-6 rad tracking, and the tip keeps vibrating."""
+    _, _, flex, rigid = em_runs
+    window = flex.trajectory.t >= T
+    hub_error = np.max(np.abs(flex.trajectory["theta"][window] - THETA_T))
+    rigid_error = np.max(np.abs(rigid.trajectory["theta"][rigid.trajectory.t >= T] - THETA_T))
+    assert hub_error > 1e-4 and hub_error > 100 * rigid_error
+    assert np.max(np.abs(flex.trajectory["theta_dot"][window])) > 1e-3
+    assert flex.metrics.residual_amplitude > 1e-4
+    assert rigid.metrics.residual_amplitude == 0.0 and rigid.metrics.residual_frequency_hz is None
+
+
+def test_rest_angle_is_unchanged_by_flexibility(em_runs):
+    """Spec §9 property 2: theta_rest = theta + (H + k_t L_a i / R_a) / (B + k_t k_e / R_a) is constant once the
+    drive is off, equal for the flexible and rigid models, and equal to int V dt / (k_e + R_a B / k_t) of the
+    applied signal (exact trapezoid sum of a linear hold), which for the inverse-dynamics voltage is theta_T."""
+    scene, design, flex, rigid = em_runs
+    m = scene.motor
+    expected = (np.trapezoid(design.signal.values[:, 0], design.signal.t)
+                / (m.emf_constant + m.R_a * m.B / m.torque_constant))
+    assert expected == pytest.approx(THETA_T, abs=1e-7)
+    assert flex.metrics.theta_rest_spread < 1e-9
+    assert flex.metrics.theta_rest == pytest.approx(rigid.metrics.theta_rest, abs=1e-8)
+    assert flex.metrics.theta_rest == pytest.approx(expected, abs=1e-7)
+
+
+def test_verification_peaks_include_the_input_samples(em_runs):
+    _, design, flex, rigid = em_runs
+    assert flex.peak_voltage == pytest.approx(design.peak_voltage, rel=1e-6)
+    assert rigid.peak_current == pytest.approx(design.peak_current, rel=1e-6)
+    assert rigid.peak_torque == pytest.approx(design.peak_torque, rel=1e-6)
+    assert flex.to_dict()["residual_frequency_hz"] == flex.metrics.residual_frequency_hz
