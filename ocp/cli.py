@@ -46,8 +46,13 @@ def _cmd_show(args) -> int:
 
 def _cmd_simulate(args) -> int:
     scene = load_scene(args.scene)
-    signal = DriveSignal.from_csv(args.input, scene.drive.kind, hold=args.hold)
-    traj = simulate(scene, signal, args.t_end, rtol=args.rtol, atol=args.atol, method=args.method)
+    if args.input is None:   # the built-in manoeuvre: the rigid design of the electromechanical paper's slew
+        signal = rigid_design(scene, make_profile("cycloidal", np.radians(45.0), 4.0)).signal
+        print("no --input: simulating the rigid inverse-dynamics design of 45 deg in 4 s (cycloidal)")
+    else:
+        signal = DriveSignal.from_csv(args.input, scene.drive.kind, hold=args.hold)
+    t_end = args.t_end if args.t_end is not None else 2 * max(float(signal.t[-1]), 1e-3)
+    traj = simulate(scene, signal, t_end, rtol=args.rtol, atol=args.atol, method=args.method)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     traj.to_csv(out / "trajectory.csv")
@@ -116,9 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=_cmd_show)
     sim = sub.add_parser("simulate", help="simulate a scene under a drive signal from a CSV file")
     sim.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
-    sim.add_argument("--input", required=True, help="CSV with header: t and voltage | torque | theta,theta_dot,theta_ddot")
-    sim.add_argument("--t-end", type=float, required=True, help="end time [s]")
-    sim.add_argument("--out", required=True, help="output folder")
+    sim.add_argument("--input", help="CSV with header: t and voltage | torque | theta,theta_dot,theta_ddot "
+                     "(default: the rigid design of 45 deg in 4 s)")
+    sim.add_argument("--t-end", type=float, help="end time [s] (default: twice the input's last sample time)")
+    sim.add_argument("--out", default="flexarm-out/simulate", help="output folder (default flexarm-out/simulate)")
     sim.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="interpolation between samples")
     sim.add_argument("--method", choices=("cvodes", "adams", "idas"), default="cvodes")
     sim.add_argument("--rtol", type=float, default=1e-8)

@@ -1,0 +1,132 @@
+"""Benchmark: model build time and one 8 s simulation, CVODES against scipy's solve_ivp on the same right-hand side.
+
+The default scene (electromechanical cantilever), NL4, 2 modes, with the rigid inverse-dynamics cycloidal voltage
+(pi/4 in 4 s), simulated over 8 s. Every method integrates the same CasADi ``ode`` Function (scipy gets it with
+its CasADi Jacobian) in the same two segments [0, T] and [T, 2T] (the input kinks at T). Errors are the max
+absolute tip-deflection and hub-angle errors on a 1 ms grid against CVODES at rtol 1e-12. Times are CPU seconds,
+median of ``--repeat`` runs, all measured in this one run. "Speed-up at equal error" interpolates each scipy
+method's time at the error CVODES reaches (log-log in its own work-precision curve).
+
+    python scripts/bench_simulation.py [--repeat 3] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from model.dynamics import _build_structure, build_model
+from model.scene import load_scene
+from model.simulate import simulate
+from ocp.inverse import design_signal
+from ocp.profiles import make_profile
+
+T, THETA_T = 4.0, np.pi / 4
+RTOLS = (1e-6, 1e-8, 1e-10)
+
+
+def cpu(fn, repeat):
+    times, out = [], None
+    for _ in range(repeat):
+        t0 = time.process_time()
+        out = fn()
+        times.append(time.process_time() - t0)
+    return float(np.median(times)), out
+
+
+def build_time(scene, repeat) -> float:
+    def build():
+        _build_structure.cache_clear()
+        return build_model(scene)
+    return cpu(build, repeat)[0]
+
+
+def scipy_run(model, signal, method, rtol, t_out):
+    x, u, p = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", len(model.p))
+    jac = ca.Function("ode_jac_x", [x, u, p], [ca.jacobian(model.ode(x, u, p), x)])
+    pv = model.p
+
+    def rhs(t, xv):
+        return np.asarray(model.ode(xv, signal(t)[0], pv)).ravel()
+
+    def jacobian(t, xv):
+        return np.asarray(jac(xv, signal(t)[0], pv))
+
+    xs, x0 = [], model.rest_state()
+    for a, b in ((0.0, T), (T, 2 * T)):
+        grid = t_out[(t_out >= a) & (t_out <= b)]
+        kw = {} if method in ("DOP853", "RK45") else {"jac": jacobian}
+        sol = solve_ivp(rhs, (a, b), x0, method=method, t_eval=grid, rtol=rtol, atol=rtol * 1e-2, **kw)
+        xs.append(sol.y.T if a == 0 else sol.y.T[1:])
+        x0 = sol.y[:, -1]
+    return np.vstack(xs)
+
+
+def errors(model, x, ref):
+    idx_th = model.index("theta")
+    y = np.array(model.output.map(x.shape[0])(x.T, 0, model.p)).T
+    y_ref = np.array(model.output.map(ref.shape[0])(ref.T, 0, model.p)).T
+    k = model.output_index("tip_deflection")
+    return float(np.max(np.abs(y[:, k] - y_ref[:, k]))), float(np.max(np.abs(x[:, idx_th] - ref[:, idx_th])))
+
+
+def interp_time(points, target_err):
+    """Time at target_err on a method's (error, time) curve, log-log interpolation (None outside its range)."""
+    pts = sorted((e, t) for e, t in points if e > 0)
+    errs = np.log([e for e, _ in pts])
+    ts = np.log([t for _, t in pts])
+    order = np.argsort(errs)
+    le = np.log(target_err)
+    if not errs.min() <= le <= errs.max():
+        return None
+    return float(np.exp(np.interp(le, errs[order], ts[order])))
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    scene = load_scene("em-cantilever").with_model(modes=2)
+    result = {"scene": "em-cantilever, NL4, 2 modes, inductance", "build_s": {}}
+    for n in (1, 2, 3):
+        result["build_s"][n] = build_time(scene.with_model(modes=n), args.repeat)
+    model = build_model(scene)
+    signal = design_signal(scene, make_profile("cycloidal", THETA_T, T))
+    t_out = np.linspace(0, 2 * T, 8001)
+    ref = simulate(model, signal, 2 * T, t_out=t_out, rtol=1e-12, atol=1e-14).x
+    rows = []
+    for method in ("cvodes", "adams"):
+        for rtol in RTOLS:
+            sec, traj = cpu(lambda: simulate(model, signal, 2 * T, t_out=t_out, rtol=rtol, atol=rtol * 1e-2,
+                                             method=method), args.repeat)
+            rows.append({"method": f"casadi-{method}", "rtol": rtol, "cpu_s": sec, "nsteps": traj.stats["nsteps"],
+                         **dict(zip(("err_tip_m", "err_theta_rad"), errors(model, traj.x, ref)))})
+            print(rows[-1])
+    for method in ("BDF", "Radau", "LSODA", "DOP853"):
+        for rtol in RTOLS:
+            sec, x = cpu(lambda: scipy_run(model, signal, method, rtol, t_out), 1 if rtol < 1e-9 else args.repeat)
+            rows.append({"method": f"scipy-{method}", "rtol": rtol, "cpu_s": sec,
+                         **dict(zip(("err_tip_m", "err_theta_rad"), errors(model, x, ref)))})
+            print(rows[-1])
+    result["runs"] = rows
+    ours = next(r for r in rows if r["method"] == "casadi-cvodes" and r["rtol"] == 1e-8)
+    ratios = {}
+    for method in ("scipy-BDF", "scipy-Radau", "scipy-LSODA", "scipy-DOP853"):
+        pts = [(r["err_tip_m"], r["cpu_s"]) for r in rows if r["method"] == method]
+        t_eq = interp_time(pts, ours["err_tip_m"])
+        ratios[method] = None if t_eq is None else t_eq / ours["cpu_s"]
+    result["speedup_at_equal_tip_error_vs_cvodes_rtol1e-8"] = ratios
+    print(json.dumps({"build_s": result["build_s"], "speedup": ratios}, indent=2))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
