@@ -19,6 +19,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from .compiled import compiled as compile_function
 from .dynamics import Model, build_model
 from .errors import InputError, SimulationFailed
 from .scene import Scene
@@ -175,11 +176,12 @@ def _integrator(ode: ca.Function, nu: int, grid: tuple[float, ...], method: str,
 
 def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *, t_out=None,
              x0=None, p=None, rtol: float = 1e-8, atol: float = 1e-10, method: str = "cvodes",
-             max_step: float = 0.0, raise_on_failure: bool = False) -> Trajectory:
+             max_step: float = 0.0, compiled: bool = False, raise_on_failure: bool = False) -> Trajectory:
     """Integrate the scene's dynamics under ``signal`` from t = 0 to ``t_end`` [s].
 
     t_out: output times (default 1 ms grid); x0: initial state (default rest at theta = 0);
-    p: parameter vector (default the scene's). Returns a Trajectory; on integrator failure ``success`` is False
+    p: parameter vector (default the scene's); compiled: evaluate the right-hand side as compiled C code
+    (model.compiled; the first use per model structure compiles for seconds, then it is cached). Returns a Trajectory; on integrator failure ``success`` is False
     and the message says why (or SimulationFailed is raised with ``raise_on_failure``).
     """
     model = scene_or_model if isinstance(scene_or_model, Model) else build_model(scene_or_model)
@@ -193,6 +195,7 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     t_out = np.linspace(0, t_end, int(round(t_end * 1000)) + 1) if t_out is None else np.asarray(t_out, float)
     x = model.rest_state() if x0 is None else np.asarray(x0, dtype=float).copy()
     p = model.p if p is None else np.asarray(p, dtype=float)
+    ode = compile_function(model.ode) if compiled else model.ode
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
     bounds = np.r_[0.0, cuts, t_end]
     xs, ts, start = [x[None, :]], [np.array([0.0])], time.perf_counter()
@@ -201,13 +204,13 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
         inside = t_out[(t_out > a) & (t_out < b)]
         if signal.hold == "zoh":
             grid = np.unique(np.r_[a, signal.t[(signal.t > a) & (signal.t < b)], inside, b])
-            F = _integrator(model.ode, model.nu, tuple(grid), method, 0, rtol, atol, max_step)
+            F = _integrator(ode, model.nu, tuple(grid), method, 0, rtol, atol, max_step)
             u = signal(grid[:-1]).T
             args = dict(x0=x, p=p, u=u)
         else:
             grid = np.r_[a, inside, b]
             seg = _segment_samples(signal, a, b)
-            F = _integrator(model.ode, model.nu, tuple(grid), method, seg[0].size, rtol, atol, max_step)
+            F = _integrator(ode, model.nu, tuple(grid), method, seg[0].size, rtol, atol, max_step)
             args = dict(x0=x, p=np.r_[p, seg[0], seg[1].T.ravel()])
         try:
             res = F(**args)

@@ -5,7 +5,8 @@ The default scene (electromechanical cantilever), NL4, 2 modes, with the rigid i
 its CasADi Jacobian) in the same two segments [0, T] and [T, 2T] (the input kinks at T). Errors are the max
 absolute tip-deflection and hub-angle errors on a 1 ms grid against CVODES at rtol 1e-12. Times are CPU seconds,
 median of ``--repeat`` runs, all measured in this one run. "Speed-up at equal error" interpolates each scipy
-method's time at the error CVODES reaches (log-log in its own work-precision curve).
+run's error on our own work-precision curve (log-log), the ratio is scipy's time over ours (median over
+the scipy method's tolerances that fall inside our curve's error range).
 
     python scripts/bench_simulation.py [--repeat 3] [--json out.json]
 """
@@ -101,11 +102,13 @@ def main():
     t_out = np.linspace(0, 2 * T, 8001)
     ref = simulate(model, signal, 2 * T, t_out=t_out, rtol=1e-12, atol=1e-14).x
     rows = []
-    for method in ("cvodes", "adams"):
+    compile_s = cpu(lambda: simulate(model, signal, 0.01, compiled=True), 1)[0]
+    result["first_compile_cpu_s"] = compile_s       # zero when the library was already in the cache
+    for method, comp in (("cvodes", False), ("adams", False), ("cvodes", True), ("adams", True)):
         for rtol in RTOLS:
             sec, traj = cpu(lambda: simulate(model, signal, 2 * T, t_out=t_out, rtol=rtol, atol=rtol * 1e-2,
-                                             method=method), args.repeat)
-            rows.append({"method": f"casadi-{method}", "rtol": rtol, "cpu_s": sec, "nsteps": traj.stats["nsteps"],
+                                             method=method, compiled=comp), args.repeat)
+            rows.append({"method": f"casadi-{method}" + ("-compiled" if comp else ""), "rtol": rtol, "cpu_s": sec, "nsteps": traj.stats["nsteps"],
                          **dict(zip(("err_tip_m", "err_theta_rad"), errors(model, traj.x, ref)))})
             print(rows[-1])
     for method in ("BDF", "Radau", "LSODA", "DOP853"):
@@ -115,14 +118,16 @@ def main():
                          **dict(zip(("err_tip_m", "err_theta_rad"), errors(model, x, ref)))})
             print(rows[-1])
     result["runs"] = rows
-    ours = next(r for r in rows if r["method"] == "casadi-cvodes" and r["rtol"] == 1e-8)
     ratios = {}
-    for method in ("scipy-BDF", "scipy-Radau", "scipy-LSODA", "scipy-DOP853"):
-        pts = [(r["err_tip_m"], r["cpu_s"]) for r in rows if r["method"] == method]
-        t_eq = interp_time(pts, ours["err_tip_m"])
-        ratios[method] = None if t_eq is None else t_eq / ours["cpu_s"]
-    result["speedup_at_equal_tip_error_vs_cvodes_rtol1e-8"] = ratios
-    print(json.dumps({"build_s": result["build_s"], "speedup": ratios}, indent=2))
+    for ours in ("casadi-cvodes", "casadi-adams", "casadi-cvodes-compiled", "casadi-adams-compiled"):
+        mine = [(r["err_tip_m"], r["cpu_s"]) for r in rows if r["method"] == ours]
+        for method in ("scipy-BDF", "scipy-Radau", "scipy-LSODA", "scipy-DOP853"):
+            # at each scipy run's error, our time from our own work-precision curve
+            vals = [r["cpu_s"] / t for r in rows if r["method"] == method
+                    if (t := interp_time(mine, r["err_tip_m"])) is not None]
+            ratios[f"{method} / {ours}"] = float(np.median(vals)) if vals else None
+    result["speedup_at_equal_tip_error"] = ratios
+    print(json.dumps({"build_s": result["build_s"], "speedup_at_equal_tip_error": ratios}, indent=2))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=2)

@@ -1,0 +1,63 @@
+"""Compiled CasADi Functions: C code generation, a C compiler, and an on-disk cache keyed by the code's hash.
+
+``compiled(f)`` returns an external Function equal to ``f`` (and to its Jacobian, which integrators and solvers
+ask for), evaluated by machine code instead of CasADi's virtual machine: about 5-7x faster for the model's right
+-hand side. The first call for a model structure compiles (seconds; longer for many modes), later calls and other
+processes load the cached library. The cache folder is ``$FLEXARM_CACHE`` or ``~/.cache/flexarm``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+
+from .errors import FlexarmError
+
+_LOADED: dict[str, ca.Function] = {}
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("FLEXARM_CACHE", Path.home() / ".cache" / "flexarm"))
+
+
+def compiler() -> str | None:
+    """The C compiler used ($CC, else cc or gcc on the PATH), or None."""
+    for name in (os.environ.get("CC"), "cc", "gcc"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
+    """``fn`` and its Jacobian as compiled machine code (cached on disk by the hash of the generated C)."""
+    cc = compiler()
+    if cc is None:
+        raise FlexarmError("no C compiler found (set CC): cannot compile the model; use compiled=False")
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("flexarm_fn.c", {"with_header": False})
+        gen.add(fn)
+        gen.add(fn.jacobian())
+        gen.generate(tmp + os.sep)
+        source = Path(tmp, "flexarm_fn.c").read_bytes()
+        digest = hashlib.sha256(source + " ".join(flags).encode()).hexdigest()[:20]
+        if digest in _LOADED:
+            return _LOADED[digest]
+        library = cache_dir() / f"{fn.name()}_{digest}.so"
+        if not library.exists():
+            library.parent.mkdir(parents=True, exist_ok=True)
+            partial = Path(tmp, library.name)
+            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(Path(tmp, "flexarm_fn.c")), "-o", str(partial),
+                                  "-lm"], capture_output=True, text=True)
+            if run.returncode != 0:
+                raise FlexarmError(f"compiling {fn.name()} failed: {run.stderr.strip().splitlines()[-1:]}")
+            staged = library.parent / f"{library.name}.{os.getpid()}.tmp"
+            shutil.move(str(partial), staged)
+            os.replace(staged, library)                 # atomic: other processes see all or nothing
+    _LOADED[digest] = ca.external(fn.name(), str(library))
+    return _LOADED[digest]
