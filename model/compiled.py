@@ -46,9 +46,9 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
         gen.generate(tmp + os.sep)
         source = Path(tmp, "flexarm_fn.c").read_bytes()
         digest = hashlib.sha256(source + " ".join(flags).encode()).hexdigest()[:20]
-        if digest in _LOADED:
-            return _LOADED[digest]
         library = cache_dir() / f"{fn.name()}_{digest}.so"
+        if str(library) in _LOADED and library.exists():
+            return _LOADED[str(library)]
         if not library.exists():
             library.parent.mkdir(parents=True, exist_ok=True)
             partial = Path(tmp, library.name)
@@ -59,5 +59,5 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
             staged = library.parent / f"{library.name}.{os.getpid()}.tmp"
             shutil.move(str(partial), staged)
             os.replace(staged, library)                 # atomic: other processes see all or nothing
-    _LOADED[digest] = ca.external(fn.name(), str(library))
-    return _LOADED[digest]
+    _LOADED[str(library)] = ca.external(fn.name(), str(library))
+    return _LOADED[str(library)]
