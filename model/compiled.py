@@ -8,6 +8,7 @@ processes load the cached library. The cache folder is ``$FLEXARM_CACHE`` or ``~
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import shutil
@@ -18,9 +19,6 @@ from pathlib import Path
 import casadi as ca
 
 from .errors import FlexarmError
-
-_LOADED: dict[str, ca.Function] = {}
-
 
 def cache_dir() -> Path:
     return Path(os.environ.get("FLEXARM_CACHE", Path.home() / ".cache" / "flexarm"))
@@ -35,7 +33,13 @@ def compiler() -> str | None:
 
 
 def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
-    """``fn`` and its Jacobian as compiled machine code (cached on disk by the hash of the generated C)."""
+    """``fn`` and its Jacobian as compiled machine code (cached on disk by the hash of the generated C, and in
+    this process by the Function object, so repeated calls cost nothing)."""
+    return _compiled(fn, tuple(flags), str(cache_dir()))
+
+
+@functools.lru_cache(maxsize=128)
+def _compiled(fn: ca.Function, flags: tuple[str, ...], folder: str) -> ca.Function:
     cc = compiler()
     if cc is None:
         raise FlexarmError("no C compiler found (set CC): cannot compile the model; use compiled=False")
@@ -46,9 +50,7 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
         gen.generate(tmp + os.sep)
         source = Path(tmp, "flexarm_fn.c").read_bytes()
         digest = hashlib.sha256(source + " ".join(flags).encode()).hexdigest()[:20]
-        library = cache_dir() / f"{fn.name()}_{digest}.so"
-        if str(library) in _LOADED and library.exists():
-            return _LOADED[str(library)]
+        library = Path(folder) / f"{fn.name()}_{digest}.so"
         if not library.exists():
             library.parent.mkdir(parents=True, exist_ok=True)
             partial = Path(tmp, library.name)
@@ -59,5 +61,4 @@ def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
             staged = library.parent / f"{library.name}.{os.getpid()}.tmp"
             shutil.move(str(partial), staged)
             os.replace(staged, library)                 # atomic: other processes see all or nothing
-    _LOADED[str(library)] = ca.external(fn.name(), str(library))
-    return _LOADED[str(library)]
+    return ca.external(fn.name(), str(library))
