@@ -18,7 +18,7 @@ class InputError(FlexarmError, ValueError):
 
 
 class SimulationFailed(FlexarmError, RuntimeError):
-    """The integrator could not finish (the Trajectory carries what was computed)."""
+    """The integrator could not finish (the Trajectory keeps the segments completed before the failure)."""
 
 
 class InfeasibleSlew(FlexarmError):
