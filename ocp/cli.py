@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from model.analysis import describe
-from model.errors import FlexarmError
+from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.simulate import DriveSignal, simulate, write_summary
 from ocp.inverse import enforce_limits, rigid_design
@@ -111,6 +112,114 @@ def _print_design_table(summary: dict, runs: dict) -> None:
         print(f"  {row:<30}" + "".join(f"{'-':>14}" if c is None else f"{c:>14.6g}" for c in cells))
 
 
+def _parse_robust(text: str | None) -> dict | None:
+    """"arm.EI=0.2,payload.mass=0.2" -> {"arm.EI": 0.2, "payload.mass": 0.2}; "EI" is short for arm.EI."""
+    if not text:
+        return None
+    out = {}
+    for part in text.split(","):
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        if not sep:
+            raise InputError(f"--robust {text!r}: expected NAME=FRACTION pairs separated by commas")
+        name = {"EI": "arm.EI"}.get(name, name)
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise InputError(f"--robust {text!r}: {value!r} is not a number") from None
+    return out
+
+
+def _cmd_slew(args) -> int:
+    from ocp.slew import baselines, optimal_slew
+    from ocp.verify import high_fidelity
+    scene = load_scene(args.scene)
+    theta_T, T = np.radians(args.angle_deg), args.time
+    vmax = scene.limits.vmax if args.vmax is None else args.vmax
+    imax = scene.limits.imax if args.imax is None else args.imax
+    out = Path(args.out)
+    result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, solver=args.solver,
+                          robust=_parse_robust(args.robust), hold=args.hold)
+    out.mkdir(parents=True, exist_ok=True)
+    hifi = high_fidelity(scene)
+    column = "voltage" if scene.drive.kind == "voltage" else "torque"
+    designs = {name: b for name, b in baselines(scene, theta_T, T, vmax, imax).items()}
+    summary = {"scene": scene.name, "level": scene.model.level, "drive": scene.drive.kind,
+               "angle_deg": args.angle_deg, "time": T, "vmax": vmax, "imax": imax,
+               "high_fidelity_scene": {"modes": hifi.model.modes, "shortening": hifi.model.shortening}}
+    table = {}
+    signals = {name: b.signal for name, b in designs.items()}
+    signals["optimal"] = result.signal
+    for name, signal in signals.items():
+        if name == "optimal":
+            same, hf = result.verification["same"], result.verification["high_fidelity"]
+        else:
+            same, hf = verify(scene, signal, T, theta_T), verify(hifi, signal, T, theta_T)
+        _write_input_csv(out / f"{name}_input.csv", signal, T, column)
+        same.trajectory.to_csv(out / f"{name}_trajectory.csv")
+        hf.trajectory.to_csv(out / f"{name}_trajectory_hifi.csv")
+        design_figures(out / f"{name}_figures", signal, {"model": same, "high-fidelity": hf}, T, theta_T)
+        peak_v, peak_i = same.peak_voltage, same.peak_current
+        if name == "optimal":
+            within = result.within_limits
+        else:
+            within = designs[name].within_limits
+        entry = {"residual_amplitude": same.metrics.residual_amplitude, "angle_error": same.metrics.angle_error_T,
+                 "peak_voltage": peak_v, "peak_current": peak_i, "peak_torque": same.peak_torque,
+                 "within_limits": bool(within),
+                 "high_fidelity_residual_amplitude": hf.metrics.residual_amplitude,
+                 "high_fidelity_angle_error": hf.metrics.angle_error_T,
+                 "high_fidelity": hf.to_dict(), "model": same.to_dict()}
+        if name == "optimal":
+            entry.update(result.to_dict())
+            entry.pop("same", None)
+        summary[name] = entry
+        table[name] = entry
+    write_summary(out / "summary.json", summary)
+    unit = "V" if column == "voltage" else "N m"
+    print(f"slew of {args.angle_deg:g} deg in {T:g} s on {scene.name} ({scene.drive.kind} drive, "
+          f"limits {vmax} {unit}, {imax} A); high fidelity: {hifi.model.modes} modes, exact shortening")
+    print(f"  {'design':<8} {'residual [m]':>13} {'hifi res. [m]':>13} {'angle err':>11} {'peak ' + unit:>9} "
+          f"{'peak A':>8} {'limits':>7}")
+    for name, e in table.items():
+        pk = e["peak_voltage"] if column == "voltage" else e["peak_torque"]
+        print(f"  {name:<8} {e['residual_amplitude']:>13.4g} {e['high_fidelity_residual_amplitude']:>13.4g} "
+              f"{e['angle_error']:>11.3g} {pk:>9.4g} {'-' if e['peak_current'] is None else format(e['peak_current'], '8.4g'):>8} "
+              f"{'ok' if e['within_limits'] else 'BROKEN':>7}")
+    print(f"  optimal: {result.solver} {result.status}, {result.iterations} iterations, "
+          f"{result.solve_time_s:.3g} s (K = {result.K}, degree {result.degree}, electrical pole {result.electrical})"
+          + (f"; {result.note}" if result.note else ""))
+    print(f"wrote {out}/summary.json, <name>_input.csv, trajectories and figures")
+    return 0
+
+
+def _write_input_csv(path: Path, signal: DriveSignal, T: float, column: str, dt: float = 1e-3) -> None:
+    """The drive on a grid of step <= dt [s] plus every sample (exact for a linear hold; a zoh signal gets
+    the pair of values at each jump), header ``t,<column>``."""
+    grid = np.linspace(0.0, T, int(math.ceil(T / dt - 1e-9)) + 1)
+    if signal.hold == "zoh":
+        jumps = signal.t[(signal.t > 0) & (signal.t <= T)]
+        t = np.r_[grid, jumps, jumps]
+        left = np.r_[np.zeros(grid.size), np.ones(jumps.size), np.zeros(jumps.size)]
+        order = np.lexsort((-left, t))
+        t, left = t[order], left[order]
+        values = signal(t)[:, 0]
+        idx = np.clip(np.searchsorted(signal.t, t, side="left") - 1, 0, signal.t.size - 1)
+        values = np.where(left > 0, signal.values[idx, 0], values)
+    else:
+        t = np.unique(np.r_[grid, signal.t[signal.t <= T]])
+        values = signal(t)[:, 0]
+        jumps = signal.t[1:][np.diff(signal.t) == 0]
+        for b in jumps:        # keep a jump sharp: left and right values at the same time
+            k = np.flatnonzero(signal.t == b)
+            t = np.r_[t, b]
+            values = np.r_[values, signal.values[k[0], 0]]
+        order = np.argsort(t, kind="stable")
+        t, values = t[order], values[order]
+    DriveSignal(t, values[:, None], hold=signal.hold if signal.hold == "linear" else "linear",
+                names=(column,)).to_csv(path)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -144,6 +253,21 @@ def build_parser() -> argparse.ArgumentParser:
     des.add_argument("--rtol", type=float, default=1e-8)
     des.add_argument("--atol", type=float, default=1e-10)
     des.set_defaults(func=_cmd_design)
+    sl = sub.add_parser("slew", help="optimal slew (direct collocation) against rigid, ZV, ZVD and EI designs, each "
+                                     "verified on the scene and on a higher-fidelity one")
+    sl.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
+    sl.add_argument("--angle-deg", type=float, default=45.0, help="slew angle [deg] (default 45)")
+    sl.add_argument("--time", type=float, default=4.0, help="slew time T [s] (default 4)")
+    sl.add_argument("--vmax", type=float, help="input limit [V] (N m for a torque drive; default: the scene's)")
+    sl.add_argument("--imax", type=float, help="current limit [A] (default: the scene's)")
+    sl.add_argument("--robust", help="robust slew over parameter samples, e.g. EI=0.2,payload.mass=0.2 "
+                                     "(relative; absolute where the nominal value is 0)")
+    sl.add_argument("--K", type=int, help="collocation intervals (default 100; refined if verification asks)")
+    sl.add_argument("--degree", type=int, default=3, help="collocation degree 1..5 (default 3)")
+    sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")
+    sl.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt")
+    sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
+    sl.set_defaults(func=_cmd_slew)
     return parser
 
 

@@ -12,6 +12,7 @@ parabolic interpolation of log |Y| over the peak's three bins. The FFT resolutio
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass
 
@@ -212,3 +213,31 @@ def verify(scene: Scene, signal: DriveSignal, T: float, theta_T: float, t_end: f
     metrics = residual_metrics(traj, T, theta_T, scene, t_end)
     return Verification(scene, T, theta_T, metrics, _peak(traj, signal, "voltage", t_end),
                         _peak(traj, signal, "current", t_end), _peak(traj, signal, "torque", t_end), traj)
+
+
+def high_fidelity(scene: Scene, extra_modes: int = 3) -> Scene:
+    """The higher-fidelity check scene: ``extra_modes`` more assumed modes (at most 8) and exact shortening
+    (a rigid scene is returned unchanged)."""
+    if scene.model.rigid:
+        return scene
+    from model.scene import MAX_MODES
+    return dataclasses.replace(scene.with_model(modes=min(scene.model.modes + extra_modes, MAX_MODES),
+                                                shortening="exact", linearized=False),
+                               name=f"{scene.name}-hifi")
+
+
+def collocation_mismatch(scene: Scene, signal: DriveSignal, t_knots: np.ndarray, x_knots: np.ndarray,
+                         rtol: float = 1e-10, atol: float = 1e-12) -> dict:
+    """Collocation-vs-simulation gap: simulate ``signal`` on ``scene`` (the model the NLP was built on) and
+    compare with the transcription's states ``x_knots`` (shape (K+1, nx)) at the knot times ``t_knots`` [s].
+
+    Returns {"max_abs": {state: max |x_sim - x_col|}, "max_relative": max over states of that difference over
+    the state's peak |x_col|, "final": {state: x_sim(T) - x_col(T)}}.
+    """
+    traj = simulate(scene, signal, float(t_knots[-1]), t_out=np.asarray(t_knots, float), rtol=rtol, atol=atol)
+    diff = traj.x - x_knots
+    peak = np.maximum(np.max(np.abs(x_knots), axis=0), 1e-300)
+    names = traj.state_names
+    return {"max_abs": {n: float(np.max(np.abs(diff[:, i]))) for i, n in enumerate(names)},
+            "max_relative": float(np.max(np.max(np.abs(diff), axis=0) / peak)),
+            "final": {n: float(diff[-1, i]) for i, n in enumerate(names)}}

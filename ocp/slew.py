@@ -1,0 +1,472 @@
+"""Optimal rest-to-rest slews by direct collocation (``ocp.collocation``), verified by forward simulation.
+
+``optimal_slew(scene, theta_T, T, vmax, imax)`` designs a piecewise-linear (or piecewise-constant) drive on
+the scene's own model and returns a ``SlewResult`` whose ``signal`` is exactly the transcribed input.
+A slew is only reported after verification: the signal is re-simulated by CVODES on the same scene and on a
+higher-fidelity one (``ocp.verify.high_fidelity``); if the same-model residual vibration energy at T is
+clearly worse than the collocation promised, the mesh is refined (K doubled) and the NLP re-solved.
+
+The fast electrical pole (``electrical``): "keep" optimises with the current state (Radau collocation is
+L-stable, so a stiff current is resolved consistently); "eliminate" optimises on ``model.inductance =
+false`` (algebraic current) and verifies on the scene's inductance model; "auto" eliminates only when
+L_a/R_a is below 2 % of the interval length T/K, i.e. when the pole is far faster than anything the mesh
+can represent (lab-link: 0.07 ms vs 6 ms; em-*: 2 ms vs 22 ms is kept).
+
+Also here: baselines (rigid cycloidal, ZV/ZVD/EI-shaped to the first coupled mode, same total time),
+robust slews (one input, several parameter samples: mean or worst residual energy), and minimum-time slews.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from model.analysis import coupled_frequencies
+from model.dynamics import build_model
+from model.errors import InfeasibleSlew, InputError, SolverFailed
+from model.scene import Scene
+from model.simulate import DriveSignal, simulate
+from ocp.collocation import CollocationSolution, Options, transcribe
+from ocp.inverse import peak_values, rigid_design
+from ocp.profiles import make_profile
+from ocp.shaping import ei, shaped_profile, zv, zvd
+from ocp.verify import Verification, collocation_mismatch, high_fidelity, verify
+
+ELECTRICAL = ("auto", "keep", "eliminate")
+DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
+"""Objective weights (see ocp.collocation): vibration energy at T over E_ref (the rigid design's peak
+vibration energy during the slew), smoothness int (du~/dtau)^2 dtau with u~ = u / u_scale, copper losses."""
+
+
+@dataclass(eq=False)
+class SlewResult:
+    """An optimal slew and its verification.
+
+    signal: the drive (exactly the transcribed input); solver, status, iterations, solve_time_s (of the final
+    NLP solve; total_solve_time_s over refinements); objective (-); collocation: the CollocationSolution;
+    K, degree, scheme, hold; optimisation_scene: the scene the NLP was built on (inductance per
+    ``electrical``); verification: {"same": Verification, "high_fidelity": Verification} or {};
+    rigid_residual: the rigid cycloidal design's residual amplitude [m] on the same and the high-fidelity
+    scene; mismatch: collocation-vs-simulation differences at the knots; refinements: (K, E_col, E_sim)
+    per solve; note: fallbacks and choices made.
+    """
+
+    scene: Scene
+    theta_T: float
+    T: float
+    signal: DriveSignal
+    solver: str
+    status: str
+    iterations: int
+    solve_time_s: float
+    total_solve_time_s: float
+    objective: float
+    collocation: CollocationSolution
+    K: int
+    degree: int
+    scheme: str
+    hold: str
+    optimisation_scene: Scene
+    electrical: str
+    vmax: float | None
+    imax: float | None
+    verification: dict = field(default_factory=dict)
+    rigid_residual: dict = field(default_factory=dict)
+    mismatch: dict = field(default_factory=dict)
+    refinements: list = field(default_factory=list)
+    note: str = ""
+
+    def residual_fraction(self, which: str = "same") -> float | None:
+        """Residual amplitude as a fraction of the rigid design's on the same / high-fidelity scene."""
+        v, r = self.verification.get(which), self.rigid_residual.get(which)
+        if v is None or not r:
+            return None
+        return v.metrics.residual_amplitude / r
+
+    def limit_check(self, rtol: float = 1e-6) -> dict:
+        """Limits at every collocation point and knot of the transcription (tolerance ``rtol`` of the limit)
+        and in the re-simulation (peaks over [0, 2T], tolerance 1 %)."""
+        c = self.collocation
+        u_pk = float(max(np.max(np.abs(c.u_knots)), np.max(np.abs(c.u_colloc))))
+        i_pk = _nanmax(c.current_colloc, c.current_knots)
+        ok_c = (self.vmax is None or u_pk <= self.vmax * (1 + rtol)) and (
+            self.imax is None or i_pk is None or i_pk <= self.imax * (1 + rtol))
+        out = {"collocation": bool(ok_c), "collocation_peak_input": u_pk, "collocation_peak_current": i_pk}
+        v = self.verification.get("same")
+        if v is not None:
+            pv = v.peak_voltage if self.scene.drive.kind == "voltage" else v.peak_torque
+            out["simulation"] = bool((self.vmax is None or pv <= self.vmax * 1.01) and (
+                self.imax is None or v.peak_current is None or v.peak_current <= self.imax * 1.01))
+        return out
+
+    @property
+    def within_limits(self) -> bool:
+        return all(v for k, v in self.limit_check().items() if k in ("collocation", "simulation"))
+
+    def to_dict(self) -> dict:
+        """Scalars (for summary.json)."""
+        out = {"within_limits": self.within_limits, "limit_check": self.limit_check(), "solver": self.solver, "status": self.status, "iterations": self.iterations,
+               "solve_time_s": self.solve_time_s, "total_solve_time_s": self.total_solve_time_s,
+               "objective": self.objective, "K": self.K, "degree": self.degree, "scheme": self.scheme,
+               "hold": self.hold, "electrical": self.electrical,
+               "optimisation_level": self.optimisation_scene.model.level,
+               "optimisation_modes": self.optimisation_scene.model.modes,
+               "optimisation_inductance": self.optimisation_scene.model.inductance,
+               "T": self.T, "theta_T": self.theta_T, "vmax": self.vmax, "imax": self.imax,
+               "collocation_vibration_energy": self.collocation.vibration_energy.tolist(),
+               "collocation_peak_input": float(np.max(np.abs(self.collocation.u_knots))),
+               "collocation_peak_current": _nanmax(self.collocation.current_colloc, self.collocation.current_knots),
+               "mismatch": self.mismatch, "refinements": self.refinements, "note": self.note,
+               "rigid_residual": self.rigid_residual}
+        for key, v in self.verification.items():
+            out[key] = v.to_dict()
+            out[f"{key}_residual_fraction_of_rigid"] = self.residual_fraction(key)
+        return out
+
+
+def _nanmax(*arrays) -> float | None:
+    vals = np.concatenate([np.abs(np.ravel(a)) for a in arrays])
+    vals = vals[np.isfinite(vals)]
+    return float(vals.max()) if vals.size else None
+
+
+def _limits(scene: Scene, vmax, imax):
+    vmax = scene.limits.vmax if vmax is None else vmax
+    imax = scene.limits.imax if imax is None else imax
+    for name, value in (("vmax", vmax), ("imax", imax)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{name} = {value!r}: must be a positive limit")
+    if scene.drive.kind != "voltage":
+        imax = None   # no motor circuit in a torque-driven model; vmax then bounds the torque [N m]
+    return vmax, imax
+
+
+def optimisation_scene(scene: Scene, T: float, K: int, electrical: str = "auto") -> tuple[Scene, str]:
+    """The scene the NLP is built on and the electrical choice made ("kept" or "eliminated")."""
+    if electrical not in ELECTRICAL:
+        raise InputError(f"electrical = {electrical!r}: must be one of {ELECTRICAL}")
+    if scene.drive.kind != "voltage" or not scene.model.inductance:
+        return scene, "none"
+    tau_e = scene.motor.L_a / scene.motor.R_a
+    eliminate = electrical == "eliminate" or (electrical == "auto" and tau_e < 0.02 * T / K)
+    return (scene.with_model(inductance=False), "eliminated") if eliminate else (scene, "kept")
+
+
+# ---- warm start and scales ------------------------------------------------------------------------------
+
+def _rigid_reference(models, theta_T: float, T: float, tr, vmax, imax):
+    """Simulate the rigid cycloidal design (on the first sample's scene) on every sample model at the knot
+    and collocation times; derive scales and the scaled initial guess."""
+    scene = models[0].scene
+    design = rigid_design(scene, make_profile("cycloidal", theta_T, T))
+    K, d = tr.K, tr.d
+    t_k = np.linspace(0.0, T, K + 1)
+    t_c = ((np.arange(K)[:, None] + tr.tau[None, :]) * (T / K)).ravel()
+    t_out = np.unique(np.r_[np.linspace(0, T, 2001), t_k, t_c])
+    trajs = [simulate(m, design.signal, T, t_out=t_out, p=m.p) for m in models]
+    names = models[0].state_names
+    xscale = np.ones(len(names))
+    X = np.vstack([tr_.x for tr_ in trajs])
+    for i, n in enumerate(names):
+        peak = float(np.max(np.abs(X[:, i])))
+        if n == "theta":
+            xscale[i] = abs(theta_T)
+        elif n == "theta_dot":
+            xscale[i] = abs(theta_T) / T
+        elif n == "current":
+            xscale[i] = imax if imax is not None else max(peak, 1e-9)
+        else:
+            xscale[i] = max(peak, 1e-9)
+    # every modal scale at least 1e-3 of the largest one of its kind (a mode the design barely excites)
+    for kind in ("q", "q_dot"):
+        idx = [i for i, n in enumerate(names) if n.startswith("q") and n.endswith("_dot") == (kind == "q_dot")]
+        if idx:
+            top = max(xscale[idx])
+            xscale[idx] = np.maximum(xscale[idx], 1e-3 * top)
+    u_peak = float(np.max(np.abs(design.signal.values)))
+    u_scale = vmax if vmax is not None else u_peak
+    i_scale = xscale[names.index("current")] if "current" in names else (
+        imax if imax is not None else (design.peak_current or 1.0))
+    E = [tr_["vibration_energy"] for tr_ in trajs]
+    E_ref = max(float(np.max(e)) for e in E)
+    if not E_ref > 0:
+        E_ref = 0.5 * scene.inertia_total * (theta_T / T) ** 2 * 1e-3
+    xk = np.stack([np.array([np.interp(t_k, tr_.t, tr_.x[:, i]) for i in range(len(names))]).T / xscale
+                   for tr_ in trajs])
+    xc = np.stack([np.array([np.interp(t_c, tr_.t, tr_.x[:, i]) for i in range(len(names))]).T.reshape(K, d, -1)
+                   / xscale for tr_ in trajs])
+    if tr.opts.hold == "linear":
+        u = design.signal(t_k)[:, 0] / u_scale
+        u[-1] = 0.0
+    else:
+        u = design.signal((t_k[:-1] + t_k[1:]) / 2)[:, 0] / u_scale
+    return dict(design=design, xscale=xscale, u_scale=u_scale, i_scale=i_scale, E_ref=E_ref, xk=xk, xc=xc, u=u,
+                E_rigid_T=[float(np.interp(T, tr_.t, e)) for tr_, e in zip(trajs, E)])
+
+
+def _guess_from_solution(tr, prev: CollocationSolution, xscale, u_scale, T):
+    """Scaled guess on tr's mesh by interpolating a previous solution (states, input)."""
+    K, d = tr.K, tr.d
+    t_k = np.linspace(0.0, T, K + 1)
+    t_c = ((np.arange(K)[:, None] + tr.tau[None, :]) * (T / K)).ravel()
+    S = prev.x.shape[0]
+    ts = np.r_[prev.t, prev.t_colloc.ravel()]
+    order = np.argsort(ts)
+    xk, xc = [], []
+    for s in range(S):
+        allx = np.vstack([prev.x[s], prev.x_colloc[s].reshape(-1, prev.x.shape[2])])[order]
+        tt = ts[order]
+        xk.append(np.array([np.interp(t_k, tt, allx[:, i]) for i in range(allx.shape[1])]).T / xscale)
+        xc.append(np.array([np.interp(t_c, tt, allx[:, i]) for i in range(allx.shape[1])]).T.reshape(K, d, -1)
+                  / xscale)
+    if tr.opts.hold == "linear":
+        u = prev.signal(t_k)[:, 0] / u_scale
+    else:
+        u = prev.signal((t_k[:-1] + t_k[1:]) / 2)[:, 0] / u_scale
+    return tr.pack_guess(np.stack(xk), np.stack(xc), u)
+
+
+# ---- the optimal slew -----------------------------------------------------------------------------------
+
+def _sample_scenes(scene: Scene, robust: dict | None) -> list[Scene]:
+    """The nominal scene first, then the corners of the relative box ``robust`` ({dotted field: fraction});
+    a field that is 0 at nominal (e.g. payload.mass) uses the fraction as an absolute value in SI units."""
+    if not robust:
+        return [scene]
+    axes = []
+    for name, frac in robust.items():
+        table, _, key = name.partition(".")
+        nominal = getattr(getattr(scene, table), key)
+        lo, hi = (nominal * (1 - frac), nominal * (1 + frac)) if nominal else (0.0, frac)
+        axes.append([(name, lo), (name, hi)])
+    out = [scene]
+    for corner in itertools.product(*axes):
+        s = scene
+        for name, value in corner:
+            s = s.replace(name, value)
+        out.append(s)
+    return out
+
+
+def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = None, imax: float | None = None,
+                 *, K: int | None = None, degree: int = 3, scheme: str = "radau", hold: str = "linear",
+                 solver: str = "ipopt", weights: dict | None = None, electrical: str = "auto",
+                 robust: dict | None = None, worst_case: bool = True, theta_dot_max: float | None = None,
+                 tip_max: float | None = None, verify_result: bool = True, refine: bool = True,
+                 max_K: int = 200, fatrop_time_cap: float | None = 10.0, solver_options: dict | None = None,
+                 raise_infeasible: bool = True) -> SlewResult:
+    """The optimal rest-to-rest slew of ``theta_T`` [rad] in ``T`` [s] on ``scene`` under |V| <= vmax [V]
+    (the input bound: N m for a torque drive) and |i| <= imax [A] (defaults: the scene's limits).
+
+    K intervals (default: about 25 per period of the highest optimised mode, clipped to 60..200), collocation
+    ``degree`` 1..5 on ``scheme`` points, input ``hold``. ``robust``: {dotted scene field: fraction}, e.g.
+    {"arm.EI": 0.2, "payload.mass": 0.2} -> the nominal and the box corners share the input, minimising the
+    worst (``worst_case``) or mean vibration energy. Raises InfeasibleSlew (with ``shortest_time``) when no
+    input within the limits reaches theta_T at rest in T, SolverFailed when the solver fails otherwise.
+    """
+    if not (math.isfinite(T) and T > 0 and math.isfinite(theta_T) and theta_T != 0):
+        raise InputError(f"slew of {theta_T!r} rad in {T!r} s: need T > 0 and theta_T != 0")
+    if scene.drive.kind == "angle":
+        raise InputError("optimal slews need a voltage or torque drive")
+    vmax, imax = _limits(scene, vmax, imax)
+    weights = {**DEFAULT_WEIGHTS, **(weights or {})}
+    if K is None:
+        K = default_intervals(scene, T)
+    opt_scene, choice = optimisation_scene(scene, T, K, electrical)
+    samples = _sample_scenes(opt_scene, robust)
+    rigid_min = None
+    if raise_infeasible:
+        rigid_min = rigid_minimum_time(scene, theta_T, vmax, imax)
+        if rigid_min is not None and T < rigid_min * (1 - 1e-6):
+            raise _infeasible(scene, theta_T, T, vmax, imax, rigid_min)
+    history, total, prev, result_sol, tr = [], 0.0, None, None, None
+    note = []
+    while True:
+        models = tuple(build_model(s) for s in samples)
+        tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold=hold,
+                                        worst_case=worst_case and len(models) > 1,
+                                        state_bounds=theta_dot_max is not None or tip_max is not None))
+        ref = _rigid_reference(models, theta_T, T, tr, vmax, imax)
+        guess = (tr.pack_guess(ref["xk"], ref["xc"], ref["u"]) if prev is None
+                 else _guess_from_solution(tr, prev, ref["xscale"], ref["u_scale"], T))
+        try:
+            sol = tr.solve(T=T, theta_T=theta_T, ps=[m.p for m in models], xscale=ref["xscale"],
+                           u_scale=ref["u_scale"], i_scale=ref["i_scale"], E_ref=ref["E_ref"], guess=guess,
+                           umax=vmax, imax=imax, weights=weights, solver=solver, solver_options=solver_options,
+                           time_cap=fatrop_time_cap if solver == "fatrop" else None,
+                           thd_max=theta_dot_max, tip_max=tip_max)
+        except SolverFailed as exc:
+            if raise_infeasible and "nfeasib" in str(exc.status):
+                shortest = minimum_time_slew(scene, theta_T, vmax, imax, K=K, degree=degree,
+                                             electrical=electrical).T if prev is None else None
+                raise _infeasible(scene, theta_T, T, vmax, imax, shortest) from None
+            raise
+        total += sol.solve_time_s
+        if sol.note:
+            note.append(sol.note)
+        result_sol, prev = sol, sol
+        if not (verify_result and refine):
+            history.append({"K": K, "E_collocation": float(sol.vibration_energy.max()), "E_simulated": None})
+            break
+        # refinement check on the optimisation model itself (the transcription's own promise)
+        E_sim = _simulated_energy_at_T(models[0], sol.signal, T)
+        E_col = float(sol.vibration_energy[0])
+        history.append({"K": K, "E_collocation": E_col, "E_simulated": E_sim})
+        if E_sim <= max(4.0 * E_col, 1e-6 * ref["E_ref"]) or 2 * K > max_K:
+            break
+        note.append(f"K = {K}: simulated E(T) {E_sim:.3g} J > 4 x collocation {E_col:.3g} J; refined to K = {2 * K}")
+        K *= 2
+    res = SlewResult(scene, theta_T, T, result_sol.signal, result_sol.solver, result_sol.status,
+                     result_sol.iterations, result_sol.solve_time_s, total, result_sol.objective, result_sol, K,
+                     degree, scheme, hold, opt_scene, choice, vmax, imax, refinements=history,
+                     note="; ".join(note))
+    if verify_result:
+        _verify_into(res, ref["design"])
+    return res
+
+
+def default_intervals(scene: Scene, T: float) -> int:
+    """Default number of intervals: 100 (rigid: 60); the verification refines it where needed."""
+    return 60 if scene.model.rigid else 100
+
+
+def _simulated_energy_at_T(model, signal: DriveSignal, T: float) -> float:
+    traj = simulate(model, signal, T, t_out=np.array([0.0, T]))
+    return float(traj["vibration_energy"][-1])
+
+
+def _verify_into(res: SlewResult, rigid) -> None:
+    scene, T, th = res.scene, res.T, res.theta_T
+    hifi = high_fidelity(scene)
+    res.verification = {"same": verify(scene, res.signal, T, th), "high_fidelity": verify(hifi, res.signal, T, th)}
+    res.rigid_residual = {"same": verify(scene, rigid.signal, T, th).metrics.residual_amplitude,
+                          "high_fidelity": verify(hifi, rigid.signal, T, th).metrics.residual_amplitude}
+    res.mismatch = collocation_mismatch(res.optimisation_scene, res.signal, res.collocation.t,
+                                        res.collocation.x[0])
+
+
+def _infeasible(scene, theta_T, T, vmax, imax, shortest) -> InfeasibleSlew:
+    lim = ", ".join(s for s in (f"vmax {vmax:g} {'V' if scene.drive.kind == 'voltage' else 'N m'}"
+                                if vmax is not None else "", f"imax {imax:g} A" if imax is not None else "") if s)
+    msg = (f"no slew of {math.degrees(theta_T):g} deg in {T:g} s on {scene.name} stays within {lim or 'the limits'}")
+    if shortest is not None:
+        msg += f"; the shortest feasible time found is {_round_up(shortest):g} s"
+    return InfeasibleSlew(msg, shortest)
+
+
+def _round_up(x: float, digits: int = 4) -> float:
+    scale = 10.0 ** (digits - 1 - math.floor(math.log10(abs(x))))
+    return math.ceil(x * scale - 1e-9) / scale
+
+
+# ---- minimum time ---------------------------------------------------------------------------------------
+
+@dataclass(eq=False)
+class MinimumTime:
+    """A minimum-time slew: T [s], the collocation solution and its signal, solver stats."""
+
+    T: float
+    solution: CollocationSolution
+    scene: Scene
+
+    @property
+    def signal(self) -> DriveSignal:
+        return self.solution.signal
+
+
+_RIGID_MIN_CACHE: dict = {}
+
+
+def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 60) -> float | None:
+    """Rigid-body minimum slew time [s] under the limits (collocation on the RIGID model); None without limits."""
+    if vmax is None and imax is None:
+        return None
+    key = (scene, theta_T, vmax, imax, K)
+    if key not in _RIGID_MIN_CACHE:
+        rigid = scene.with_model(rigid=True)
+        _RIGID_MIN_CACHE[key] = minimum_time_slew(rigid, theta_T, vmax, imax, K=K, degree=3,
+                                                  electrical="keep", zero_vibration=False).T
+    return _RIGID_MIN_CACHE[key]
+
+
+def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int = 60, degree: int = 3,
+                      electrical: str = "auto", zero_vibration: bool = True, T_guess: float | None = None,
+                      solver: str = "ipopt") -> MinimumTime:
+    """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
+    vibration energy at T forced to zero (weight 1e4 and a terminal bound on the modal states)."""
+    vmax, imax = _limits(scene, vmax, imax)
+    if vmax is None and imax is None:
+        raise InputError("a minimum-time slew needs vmax or imax")
+    if T_guess is None:
+        T_guess = _cycloidal_shortest(scene, theta_T, vmax, imax)
+    opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
+    model = build_model(opt_scene)
+    tr = transcribe(model, Options(K=K, degree=degree, scheme="radau", hold="linear", free_time=True))
+    ref = _rigid_reference((model,), theta_T, T_guess, tr, vmax, imax)
+    guess = tr.pack_guess(ref["xk"], ref["xc"], ref["u"], T_guess=1.0)
+    w = {"vib": 1e4 if zero_vibration else 0.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
+    sol = tr.solve(T=T_guess, theta_T=theta_T, ps=[model.p], xscale=ref["xscale"], u_scale=ref["u_scale"],
+                   i_scale=ref["i_scale"], E_ref=ref["E_ref"], guess=guess, umax=vmax, imax=imax, weights=w,
+                   solver=solver, T_bounds=(0.05, 2.0))
+    return MinimumTime(sol.T, sol, scene)
+
+
+def _cycloidal_shortest(scene, theta_T, vmax, imax) -> float:
+    from ocp.inverse import shortest_feasible_time
+    vm = vmax if scene.drive.kind == "voltage" else None
+    if scene.drive.kind != "voltage":
+        # torque drive: peak torque of the cycloidal profile = J 2 pi theta_T / T^2 (B = 0 term small)
+        J = scene.inertia_total
+        return math.sqrt(J * 2 * math.pi * abs(theta_T) / vmax)
+    return shortest_feasible_time(scene, "cycloidal", theta_T, vm, imax)
+
+
+# ---- baselines ------------------------------------------------------------------------------------------
+
+BASELINES = ("rigid", "zv", "zvd", "ei")
+
+
+@dataclass(eq=False)
+class Baseline:
+    """A rigid (possibly shaped) design: name, profile, drive signal, peaks [V, A, N m] and within_limits."""
+
+    name: str
+    profile: object
+    signal: DriveSignal
+    peak_voltage: float | None
+    peak_current: float | None
+    peak_torque: float
+    within_limits: bool
+
+
+def baselines(scene: Scene, theta_T: float, T: float, vmax=None, imax=None, ei_vtol: float = 0.05,
+              dt: float = 1e-3) -> dict[str, Baseline]:
+    """Rigid cycloidal and the ZV/ZVD/EI-shaped cycloidal (tuned to the first coupled mode of the scene's
+    model, undamped), all with total time T [s]. A design that breaks the limits is kept, within_limits False."""
+    vmax, imax = _limits(scene, vmax, imax)
+    base = make_profile("cycloidal", theta_T, T)
+    out = {"rigid": base}
+    if not scene.model.rigid:
+        f1 = float(coupled_frequencies(build_model(scene))[0]) / (2 * math.pi)
+        for name, shaper in (("zv", zv(f1)), ("zvd", zvd(f1)), ("ei", ei(f1, 0.0, ei_vtol))):
+            try:
+                out[name] = shaped_profile(base, shaper)
+            except InputError:
+                pass   # the shaper is longer than the slew: no such baseline
+    result = {}
+    for name, prof in out.items():
+        design = rigid_design(scene, prof, dt)
+        peaks = peak_values(scene, prof)
+        ok = True
+        if scene.drive.kind == "voltage":
+            ok = (vmax is None or peaks["voltage"] <= vmax * (1 + 1e-9)) and (
+                imax is None or peaks["current"] <= imax * (1 + 1e-9))
+        elif vmax is not None:
+            ok = peaks["torque"] <= vmax * (1 + 1e-9)
+        result[name] = Baseline(name, prof, design.signal, peaks.get("voltage"), peaks.get("current"),
+                                peaks["torque"], bool(ok))
+    return result

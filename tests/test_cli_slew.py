@@ -1,0 +1,32 @@
+"""The `flexarm slew` command: an impossible request fails with one line; a full run writes its folder."""
+
+import json
+import math
+
+import pytest
+
+from ocp.cli import main
+
+
+def test_impossible_slew_exits_nonzero_with_one_line(tmp_path, capsys):
+    code = main(["slew", "em-Ke0.2", "--angle-deg", "45", "--time", "0.3", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code != 0 and len(err) == 1
+    assert "shortest feasible time" in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.slow
+def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
+    code = main(["slew", "lab-link", "--angle-deg", "90", "--time", "0.6", "--K", "60", "--out", str(tmp_path)])
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for name in ("rigid", "zv", "zvd", "ei", "optimal"):
+        assert (tmp_path / f"{name}_input.csv").is_file()
+        entry = summary[name]
+        for key in ("residual_amplitude", "angle_error", "peak_voltage", "peak_current", "within_limits"):
+            assert key in entry
+    assert summary["optimal"]["solver"] == "ipopt" and summary["optimal"]["within_limits"]
+    assert summary["optimal"]["residual_amplitude"] < summary["zvd"]["residual_amplitude"]
+    header = (tmp_path / "optimal_input.csv").read_text().splitlines()[0]
+    assert header == "t,voltage"
+    assert "optimal" in capsys.readouterr().out

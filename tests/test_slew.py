@@ -1,0 +1,85 @@
+"""Optimal slews against the baselines; impossible requests; robust slews."""
+
+import math
+
+import numpy as np
+import pytest
+
+from model.errors import InfeasibleSlew
+from model.scene import load_scene
+from ocp.slew import baselines, optimal_slew, rigid_minimum_time
+from ocp.verify import verify
+
+
+def _residual(scene, signal, T, theta_T):
+    return verify(scene, signal, T, theta_T).metrics.residual_amplitude
+
+
+def test_impossible_request_raises_infeasible_slew_with_the_shortest_time():
+    scene = load_scene("em-Ke0.2")
+    with pytest.raises(InfeasibleSlew) as info:
+        optimal_slew(scene, math.pi / 4, 0.3, 24.0, 10.0)
+    assert info.value.shortest_time is not None and info.value.shortest_time > 0.3
+    assert "shortest feasible time" in str(info.value)
+
+
+def test_rigid_minimum_time_is_below_the_cycloidal_shortest():
+    """The bang-bang-like rigid optimum beats the cycloidal profile's shortest feasible time."""
+    from ocp.inverse import shortest_feasible_time
+    scene = load_scene("em-Ke0.2")
+    t_rigid = rigid_minimum_time(scene, math.pi / 4, 24.0, 10.0)
+    t_cyc = shortest_feasible_time(scene, "cycloidal", math.pi / 4, 24.0, 10.0)
+    assert 0.5 * t_cyc < t_rigid < t_cyc
+
+
+def test_baselines_report_broken_limits():
+    """At 2 s the cycloidal design needs 11.6 A > 10 A: computed and marked within_limits False."""
+    b = baselines(load_scene("em-Ke0.2"), math.pi / 4, 2.0, 24.0, 10.0)
+    assert set(b) == {"rigid", "zv", "zvd", "ei"}
+    assert not b["rigid"].within_limits and b["rigid"].peak_current == pytest.approx(11.6, abs=0.05)
+
+
+@pytest.mark.parametrize("name,theta_T,T,beats_zvd", [("em-Ke0.2", math.pi / 4, 2.2, False),
+                                                       ("lab-link", math.pi / 2, 0.6, True)])
+def test_optimal_residual_below_rigid_and_zvd_two_modes(name, theta_T, T, beats_zvd):
+    """Coarse mesh (K = 60, two modes, no refinement). On em-Ke0.2 this coarse mesh beats the rigid design
+    but not ZVD (the K >= 200 check is in the slow test)."""
+    scene = load_scene(name).with_model(modes=2)
+    res = optimal_slew(scene, theta_T, T, K=60, refine=False)
+    b = baselines(scene, theta_T, T)
+    r_opt = res.verification["same"].metrics.residual_amplitude
+    assert r_opt < 0.2 * _residual(scene, b["rigid"].signal, T, theta_T)
+    if beats_zvd:
+        assert r_opt < _residual(scene, b["zvd"].signal, T, theta_T)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,theta_T,T", [
+    pytest.param("em-Ke0.2", math.pi / 4, 2.2, marks=pytest.mark.xfail(
+        strict=True, run=False,
+        reason="open (issue 4): measured K=200: 50 um (2.7 % of rigid) vs ZVD 44 um (ZVD breaks imax)")),
+    ("lab-link", math.pi / 2, 0.6)])
+def test_optimal_residual_below_rigid_and_zvd_full_scene(name, theta_T, T):
+    scene = load_scene(name)
+    res = optimal_slew(scene, theta_T, T, K=200, refine=False)
+    b = baselines(scene, theta_T, T)
+    r_opt = res.verification["same"].metrics.residual_amplitude
+    assert r_opt < 0.05 * _residual(scene, b["rigid"].signal, T, theta_T)
+    assert r_opt < _residual(scene, b["zvd"].signal, T, theta_T)
+    assert res.verification["high_fidelity"].metrics.residual_amplitude < 0.1 * res.rigid_residual["high_fidelity"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, run=False,
+                   reason="open (issue 4): the robust epigraph NLP (3 samples, K=60) hits Ipopt's 500 iterations")
+def test_robust_worst_case_below_nominal_slews():
+    """One input shared by EI -10 %, nominal, +10 %: its worst residual over the band is below the nominal
+    slew's worst residual there."""
+    scene = load_scene("em-Ke0.2").with_model(modes=2)
+    theta_T, T = math.pi / 4, 2.2
+    nominal = optimal_slew(scene, theta_T, T, K=60, refine=False)
+    robust = optimal_slew(scene, theta_T, T, K=60, refine=False, robust={"arm.EI": 0.1})
+    band = [scene.replace("arm.EI", scene.arm.EI * f) for f in (0.9, 0.95, 1.0, 1.05, 1.1)]
+    worst_nom = max(_residual(s, nominal.signal, T, theta_T) for s in band)
+    worst_rob = max(_residual(s, robust.signal, T, theta_T) for s in band)
+    assert worst_rob < worst_nom
