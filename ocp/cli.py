@@ -175,6 +175,9 @@ def _cmd_slew(args) -> int:
             entry.pop("same", None)
         summary[name] = entry
         table[name] = entry
+    # a slew is only "optimal" after verification: flag one that leaves more than the rigid design
+    beats_rigid = table["optimal"]["residual_amplitude"] < table["rigid"]["residual_amplitude"]
+    summary["optimal"]["verified_better_than_rigid"] = bool(beats_rigid)
     write_summary(out / "summary.json", summary)
     unit = "V" if column == "voltage" else "N m"
     print(f"slew of {args.angle_deg:g} deg in {T:g} s on {scene.name} ({scene.drive.kind} drive, "
@@ -189,6 +192,9 @@ def _cmd_slew(args) -> int:
     print(f"  optimal: {result.solver} {result.status}, {result.iterations} iterations, "
           f"{result.solve_time_s:.3g} s (K = {result.K}, degree {result.degree}, electrical pole {result.electrical})"
           + (f"; {result.note}" if result.note else ""))
+    if not beats_rigid:
+        print("  WARNING: re-simulated, the optimal input leaves MORE residual vibration than the rigid design "
+              "(the collocation mesh does not resolve the model's modes); do not use it", file=sys.stderr)
     print(f"wrote {out}/summary.json, <name>_input.csv, trajectories and figures")
     return 0
 
