@@ -20,6 +20,7 @@ from model.simulate import DriveSignal, simulate, write_summary
 from ocp.inverse import enforce_limits, rigid_design
 from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures
+from ocp.study import add_study_parser
 from ocp.verify import verify
 
 
@@ -274,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     sl.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt")
     sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
     sl.set_defaults(func=_cmd_slew)
+    add_study_parser(sub)
     return parser
 
 

@@ -1,0 +1,224 @@
+"""Batch parameter studies (ocp.study, ocp.executors): checking the study file before anything runs, failed
+cases that do not stop a study, equal metrics from every executor, resuming an interrupted study."""
+
+import csv
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from model.errors import InputError
+from ocp import study as st
+from ocp.executors import Progress
+
+# a short slew on a 1-mode linear model: each simulation takes a few hundredths of a second
+BASE = """
+base = "em-cantilever"
+[set]
+"model.modes" = 1
+"model.shortening" = "none"
+[slew]
+angle_deg = 30.0
+time = 1.0
+[simulate]
+compiled = false
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    path = tmp_path / name
+    path.write_text(BASE + text)
+    return path
+
+
+GRID = """
+[sweep]
+kind = "grid"
+[sweep.params]
+"payload.mass" = [0.0, 0.2]
+"root.K_e" = [10.0, "inf"]
+[tasks]
+run = ["rigid", "zv"]
+"""
+
+
+def metrics(rows):
+    return [{k: v for k, v in r.items() if "wall_time" not in k} for r in rows]
+
+
+@pytest.mark.parametrize("text, key", [
+    ('[sweep.params]\n"arm.EJ" = [1.0]\n', "'arm.EJ'"),
+    ('[sweep.params]\n"rotor.K_e" = [1.0]\n', "'rotor.K_e'"),
+    ('[sweep.params]\n"arm.EI" = [70.0]\n[tasks]\nrun = ["rigid", "flying"]\n', "'flying'"),
+    ('[sweep.params]\n"arm.EI" = [70.0]\n[tasks]\nrun = ["rigid"]\nrunn = 1\n', "[tasks].runn"),
+    ('[colour]\nred = 1\n[sweep.params]\n"arm.EI" = [70.0]\n', "study key 'colour'"),
+    ('[sweep]\nkind = "lhs"\nsamples = 4\n[sweep.params]\n"arm.EI" = [70.0, 60.0]\n', "'arm.EI'"),
+    ('[sweep]\nkind = "random"\n[sweep.params]\n"arm.EI" = [60.0, 70.0]\n', "[sweep].samples"),
+    ('[sweep]\nkind = "sobol"\n[sweep.params]\n"arm.EI" = [60.0]\n', "[sweep].kind"),
+    ('[sweep.params]\n"arm.EI" = 70.0\n', "'arm.EI'"),
+])
+def test_unknown_field_task_or_malformed_sweep_is_an_input_error_naming_the_key(tmp_path, text, key):
+    with pytest.raises(InputError) as err:
+        st.load_study(write(tmp_path, text))
+    assert key in str(err.value)
+
+
+def test_a_study_error_stops_before_anything_runs(tmp_path):
+    path = write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n[tasks]\nrun = ["rigid", "flying"]\n')
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "ocp.study", str(path), "--out", str(out)],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == [
+        "flexarm: error: [tasks].run: unknown task 'flying' (known: rigid, zv, zvd, ei, optimal)"]
+    assert not out.exists()
+
+
+def test_optimal_task_without_ocp_slew_is_an_error_before_running(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ocp.slew", None)   # import ocp.slew now raises ImportError
+    path = write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n[tasks]\nrun = ["rigid", "optimal"]\n')
+    with pytest.raises(InputError, match="task 'optimal' is not available"):
+        st.load_study(path)
+
+
+def test_invalid_physics_value_is_a_failed_case_and_the_others_complete(tmp_path):
+    study = st.load_study(write(tmp_path, '[sweep.params]\n"root.K_e" = [-1, 10.0, "inf"]\n[tasks]\nrun=["rigid"]\n'))
+    run = st.run_study(study, tmp_path / "out", workers=1, progress=False, figures=False)
+    rows = st.read_results(run.results)
+    assert [r["status"] for r in rows] == ["failed", "ok", "ok"]
+    assert rows[0]["message"] == "root.K_e = -1.0: must be > 0"
+    assert rows[0]["rigid.residual_amplitude"] == ""
+    assert all(float(r["rigid.residual_amplitude"]) > 0 for r in rows[1:])
+    assert (run.computed, run.failed, run.skipped) == (3, 1, 0)
+
+
+def test_grid_cases_ids_and_columns(tmp_path):
+    study = st.load_study(write(tmp_path, GRID))
+    cases = study.cases()
+    assert [c.as_dict() for c in cases] == [{"payload.mass": 0.0, "root.K_e": 10.0}, {"payload.mass": 0.0, "root.K_e": "inf"},
+                                            {"payload.mass": 0.2, "root.K_e": 10.0}, {"payload.mass": 0.2, "root.K_e": "inf"}]
+    assert len({c.case_id for c in cases}) == 4
+    assert [c.case_id for c in st.load_study(write(tmp_path, GRID)).cases()] == [c.case_id for c in cases]
+    other = st.load_study(write(tmp_path, GRID.replace('"zv"]', '"zvd"]')))   # other tasks: other ids
+    assert not {c.case_id for c in other.cases()} & {c.case_id for c in cases}
+    cols = study.columns()
+    assert cols[:8] == ["case_id", "index", "payload.mass", "root.K_e", "status", "message", "wall_time_s", "f1_hz"]
+    assert "rigid.current_peak_hz" in cols and "zv.residual_amplitude" in cols
+
+
+def test_random_and_lhs_samples_lie_in_their_ranges_and_repeat_with_the_seed(tmp_path):
+    for kind in ("random", "lhs"):
+        text = f'[sweep]\nkind = "{kind}"\nsamples = 8\nseed = 3\n[sweep.params]\n"arm.EI" = [60.0, 90.0]\n' \
+               '"payload.mass" = [0.0, 0.5]\n'
+        a, b = (st.load_study(write(tmp_path, text)).cases() for _ in range(2))
+        assert [c.values for c in a] == [c.values for c in b]
+        ei = sorted(c.as_dict()["arm.EI"] for c in a)
+        assert len(a) == 8 and 60 <= ei[0] and ei[-1] <= 90
+        if kind == "lhs":   # one sample in each eighth of the range
+            assert [int((v - 60) / 30 * 8) for v in ei] == list(range(8))
+
+
+def test_cases_sharing_a_model_structure_share_a_chunk(tmp_path):
+    """EI, hub inertia and motor parameters are inputs p of one Function; payload mass changes mode shapes."""
+    study = st.load_study(write(tmp_path, '[sweep.params]\n"payload.mass" = [0.0, 0.2]\n'
+                                          '"arm.EI" = [60.0, 70.0, 80.0]\n"motor.R_a" = [1.0, 1.5]\n'))
+    chunks = st.plan_chunks(study, study.cases(), workers=1, chunk_size=100)
+    assert [len(c) for c, _ in chunks] == [6, 6]
+    assert all(len({case.as_dict()["payload.mass"] for case in c}) == 1 for c, _ in chunks)
+    assert all(compiled is False for _, compiled in chunks)
+
+
+def test_serial_processes_and_dask_give_the_same_metrics(tmp_path):
+    pytest.importorskip("distributed")
+    study = st.load_study(write(tmp_path, GRID))
+    runs = {}
+    for label, kw in (("serial", {"workers": 1}), ("processes", {"workers": 2}), ("dask", {"dask": "local:2"})):
+        run = st.run_study(study, tmp_path / label, progress=False, figures=False, **kw)
+        assert run.executor == label and run.computed == 4 and run.failed == 0
+        runs[label] = metrics(st.read_results(run.results))
+    assert runs["serial"] == runs["processes"] == runs["dask"]
+    assert all(r["status"] == "ok" for r in runs["serial"])
+
+
+def test_resume_after_a_partial_run_computes_only_the_remaining_cases(tmp_path):
+    study = st.load_study(write(tmp_path, GRID))
+    out = tmp_path / "out"
+    first = st.run_study(study, out, workers=1, progress=False, figures=False, max_cases=3)
+    assert (first.computed, first.skipped) == (3, 0)
+    done = [r["case_id"] for r in st.read_results(out / "results.csv")]
+    with open(out / "results.csv", "a") as fh:     # an interruption in the middle of writing a row
+        fh.write("deadbeef,3,0.2,inf,o")
+    second = st.run_study(study, out, workers=1, progress=False, figures=True)
+    assert (second.total, second.skipped, second.computed) == (4, 3, 1)
+    with open(out / "results.csv", newline="") as fh:
+        raw = list(csv.DictReader(fh))
+    assert len(raw) == 4 and len({r["case_id"] for r in raw}) == 4
+    assert [r["case_id"] for r in raw[:3]] == done
+    assert {c.case_id for c in study.cases()} == {r["case_id"] for r in raw}
+    third = st.run_study(study, out, workers=1, progress=False, figures=False)
+    assert (third.skipped, third.computed) == (4, 0)
+    assert (out / "study.json").exists() and (out / "figures" / "residual_amplitude.png").exists()
+
+
+def test_killed_study_resumes_without_recomputing_finished_cases(tmp_path):
+    text = '[sweep.params]\n"arm.EI" = [50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0, 85.0, 90.0, 95.0, 100.0, 105.0]\n' \
+           '[tasks]\nrun = ["rigid", "zv", "zvd", "ei"]\n'
+    path = write(tmp_path, text)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "ocp.study", str(path), "--out", str(out), "--workers", "1",
+                             "--no-figures", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    results = out / "results.csv"
+    deadline = time.time() + 60
+    while time.time() < deadline and proc.poll() is None:
+        if results.exists() and results.read_text().count("\n") >= 3:     # header + 2 rows
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = st.read_results(results)
+    assert 2 <= len(before) < 12, "the study finished before it could be killed: make its cases slower"
+    study = st.load_study(path)
+    run = st.run_study(study, out, workers=1, progress=False, figures=False)
+    assert (run.skipped, run.computed) == (len(before), 12 - len(before))
+    after = st.read_results(results)
+    assert len(after) == 12 and all(r["status"] == "ok" for r in after)
+    assert {r["case_id"]: r for r in after if r["case_id"] in {b["case_id"] for b in before}} == \
+        {b["case_id"]: b for b in before}
+
+
+def test_results_of_another_study_in_the_same_folder_are_refused(tmp_path):
+    out = tmp_path / "out"
+    st.run_study(st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n')), out, workers=1,
+                 progress=False, figures=False)
+    with pytest.raises(InputError, match="different study"):
+        st.run_study(st.load_study(write(tmp_path, '[sweep.params]\n"hub.mass" = [3.0]\n')), out, workers=1,
+                     progress=False, figures=False)
+
+
+def test_optimal_task_records_solver_status_and_verification(tmp_path):
+    ok, why = st.optimal_available()
+    if not ok:
+        pytest.skip(why)
+    text = '[sweep.params]\n"arm.EI" = [75.0]\n[tasks]\nrun = ["rigid", "optimal"]\n[optimal]\nK = 200\nverify_result = false\n'
+    path = tmp_path / "o.toml"
+    path.write_text(BASE.replace("time = 1.0", "time = 2.0") + text)
+    run = st.run_study(st.load_study(path), tmp_path / "out", workers=1, progress=False, figures=False)
+    row = st.read_results(run.results)[0]
+    assert row["status"] == "ok", row["message"]
+    assert row["optimal.status"] == "Solve_Succeeded" and int(row["optimal.iterations"]) > 0
+    assert float(row["optimal.residual_amplitude"]) < 0.2 * float(row["rigid.residual_amplitude"])
+
+
+def test_progress_line_shows_done_failures_and_time_left():
+    buf = io.StringIO()
+    bar = Progress(4, skipped=2, stream=buf)
+    bar.update(False)
+    bar.update(True)
+    bar.update(False)
+    bar.update(False)
+    last = buf.getvalue().strip().splitlines()[-1]
+    assert "4/4 (2 done before), 1 failed" in last and "cases/s" in last and "0:00:00 left" in last
