@@ -15,6 +15,22 @@ A scene file has these tables (SI units, angles in degrees only where the key sa
     [limits]  vmax [V], imax [A]                                        (optional drive limits)
 
 Every key not listed is an error. ``load_scene`` accepts a preset name (see ``preset_names``) or a path.
+
+Physical ranges (SI units; a value outside its range is a SceneError naming the field). Every number is finite
+(``root.K_e`` may be "inf") with ``|x| <= 1e15``; a number that must be > 0 must also be ``>= 1e-12`` (smaller
+ones under- or overflow the model's products: the arm mass matrix, ``1/L_a``, the design current ``T/k_t``), and
+``motor.L_a`` is 0 or ``>= 1e-12`` H. Tighter ranges, each where the model stops giving meaningful results:
+
+    arm.length       1e-3 .. 1e3 m         (a 1e12 m arm fails to integrate; a 1e-300 m one divides by zero)
+    hub.radius       0 .. 1e3 m            (1e15 m fails to integrate)
+    root.K_e         1e-6 .. 1e15 or "inf" (below 1e-6 the root is a hinge, K_t < 1e-6 EI/l; the near-rigid first
+                                            mode of such a root, P_1 = (3 K_e)^(1/4), is even lost below K_e ~ 1e-24
+                                            by the mode search, which starts at P = 1e-6)
+    payload.mass     0 .. 1e3 arm masses   (heavier tips make the shortening models too stiff to integrate:
+    payload.inertia  0 .. 1e3 m_A l^2       7400 arm masses crawl at ~1e-7 s steps from the first milliseconds)
+    motor.K_m, K_b   1e-12 .. 1e3          (K_b = 1e12 V s/rad crawls and fails: the back-emf swamps the circuit;
+                                            K_m shares the range, the two are one constant in SI for a DC motor)
+    root.attachment_deg -180 .. 180,  motor.efficiency (0, 1],  model.damping [0, 1),  model.modes 1..8
 """
 
 from __future__ import annotations
@@ -196,18 +212,38 @@ REQUIRED_KEYS = {"arm": ("length", "rho", "EI"), "drive": ("kind",),
                  "motor_voltage": ("R_a", "L_a", "K_m", "K_b")}
 
 
+MAX_MAGNITUDE = 1e15      # |x| of any number (except K_e = inf)
+MIN_POSITIVE = 1e-12      # smallest value of a number that must be > 0 (and of a nonzero L_a)
+RANGES = {                # (lo, hi) of fields with a tighter physical range; see the module docstring
+    "arm.length": (1e-3, 1e3), "hub.radius": (0.0, 1e3), "root.K_e": (1e-6, math.inf),
+    "motor.K_m": (MIN_POSITIVE, 1e3), "motor.K_b": (MIN_POSITIVE, 1e3)}
+MAX_PAYLOAD_RATIO = 1e3   # payload.mass / m_A and payload.inertia / (m_A l^2)
+
+
 def _check_number(name: str, value: Any, *, positive=False, nonnegative=False, allow_inf=False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise SceneError(name, value, "must be a number")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:     # an integer with hundreds of digits
+        text = str(value)
+        raise SceneError(name, f"{text[:8]}...({len(text)} digits)",
+                         f"is out of any physical range (|value| > {MAX_MAGNITUDE:g})") from None
     if math.isnan(value) or (math.isinf(value) and not (allow_inf and value > 0)):
         raise SceneError(name, value, "must be finite")
     if positive and not value > 0:
         raise SceneError(name, value, "must be > 0")
     if nonnegative and value < 0:
         raise SceneError(name, value, "must be >= 0")
-    if abs(value) > 1e15 and not math.isinf(value):
-        raise SceneError(name, value, "is out of any physical range (|value| > 1e15)")
+    if abs(value) > MAX_MAGNITUDE and not math.isinf(value):
+        raise SceneError(name, value, f"is out of any physical range (|value| > {MAX_MAGNITUDE:g})")
+    if positive and value < MIN_POSITIVE:
+        raise SceneError(name, value, f"is below any physical range (must be >= {MIN_POSITIVE:g})")
+    if name in RANGES:
+        lo, hi = RANGES[name]
+        if not lo <= value <= hi:
+            raise SceneError(name, value, f"is outside the supported physical range [{lo:g}, {hi:g}]"
+                             + (" (a softer root is a hinge: K_t < 1e-6 EI/l)" if name == "root.K_e" else ""))
     return value
 
 
@@ -225,9 +261,16 @@ def validate(scene: Scene) -> None:
         raise SceneError("root.attachment_deg", eta, "must lie in [-180, 180]")
     for name in ("mass", "inertia"):
         _check_number(f"payload.{name}", getattr(m, name), nonnegative=True)
+    for name, ratio, unit in (("mass", m.mass / a.mass, "arm masses"),
+                              ("inertia", m.inertia / (a.mass * a.length**2), "m_A l^2")):
+        if ratio > MAX_PAYLOAD_RATIO:
+            raise SceneError(f"payload.{name}", getattr(m, name), f"is {ratio:.3g} {unit}: outside the supported "
+                             f"physical range (at most {MAX_PAYLOAD_RATIO:g} {unit})")
     _check_number("motor.R_a", mo.R_a, positive=True)
     for name in ("L_a", "B"):
         _check_number(f"motor.{name}", getattr(mo, name), nonnegative=True)
+    if 0 < mo.L_a < MIN_POSITIVE:
+        raise SceneError("motor.L_a", mo.L_a, f"is below any physical range (must be 0 or >= {MIN_POSITIVE:g})")
     for name in ("K_m", "K_b", "gear_ratio"):
         _check_number(f"motor.{name}", getattr(mo, name), positive=True)
     eff = _check_number("motor.efficiency", mo.efficiency, positive=True)
@@ -361,7 +404,13 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE) -> Scene:
         if not path.is_file():
             raise SceneError("scene", text_name,
                              f"is neither a preset ({', '.join(preset_names())}) nor a readable file")
-        text = path.read_text()
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise SceneError("scene", text_name, f"is not a UTF-8 text file ({exc.reason} at byte {exc.start})") \
+                from None
+        except OSError as exc:
+            raise SceneError("scene", text_name, f"cannot be read ({exc.strerror})") from None
         scene_name = path.stem
     try:
         data = tomllib.loads(text)
