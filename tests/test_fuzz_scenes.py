@@ -11,7 +11,8 @@ file that is not a scene file) -- never a traceback, never a hang.
 * In the default run ALL cases go through the command line's ``ocp.cli.main(argv)`` in-process (an exception
   escaping ``main`` fails the test: that is the traceback case), and a representative ~40 subprocess runs
   (20 cases x show/simulate) go through the real ``flexarm`` executable with a timeout.
-* ``-m slow`` adds the full subprocess sweep (every case, both commands).
+* ``-m exhaustive`` runs the full subprocess sweep (every case, both commands: 400+ interpreter start-ups, several
+  minutes), kept out of the default run (and CI) because the in-process sweep already covers every case.
 
 ``simulate`` runs with ``--t-end 0.01`` and the built-in default input (the rigid design of 45 deg in 4 s), so
 each run is short. A run that exits 0 must also produce finite numbers: ``show --json`` without NaN/inf and a
@@ -384,7 +385,7 @@ def test_fuzzed_scene_subprocess_sample(case, sample_runs):
         check_outcome(case, command, code, out, err, folder)
 
 
-@pytest.mark.slow
+@pytest.mark.exhaustive
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_fuzzed_scene_subprocess_all(case, all_runs):
     for command, code, out, err, folder in all_runs[case.ident]:
