@@ -750,21 +750,3 @@ def cmd_study(args) -> int:
           f"({run.failed} failed) in {run.wall_time_s:.1f} s with {run.executor}; {failed} failed in all; "
           f"wrote {run.results}")
     return 1 if failed else 0
-
-
-def main(argv=None) -> int:
-    """``python -m ocp.study STUDY.toml --out DIR ...`` (the same as ``flexarm study``)."""
-    import argparse
-    parser = argparse.ArgumentParser(prog="flexarm")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_study_parser(sub)
-    args = parser.parse_args(["study", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except FlexarmError as exc:
-        print(f"flexarm: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -70,7 +70,7 @@ def test_unknown_field_task_or_malformed_sweep_is_an_input_error_naming_the_key(
 def test_a_study_error_stops_before_anything_runs(tmp_path):
     path = write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n[tasks]\nrun = ["rigid", "flying"]\n')
     out = tmp_path / "out"
-    run = subprocess.run([sys.executable, "-m", "ocp.study", str(path), "--out", str(out)],
+    run = subprocess.run([sys.executable, "-m", "ocp.cli", "study", str(path), "--out", str(out)],
                          capture_output=True, text=True)
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
@@ -169,7 +169,7 @@ def test_killed_study_resumes_without_recomputing_finished_cases(tmp_path):
            '[tasks]\nrun = ["rigid", "zv", "zvd", "ei"]\n'
     path = write(tmp_path, text)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "ocp.study", str(path), "--out", str(out), "--workers", "1",
+    proc = subprocess.Popen([sys.executable, "-m", "ocp.cli", "study", str(path), "--out", str(out), "--workers", "1",
                              "--no-figures", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     results = out / "results.csv"
     deadline = time.time() + 60
