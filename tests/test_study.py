@@ -201,8 +201,7 @@ def test_results_of_another_study_in_the_same_folder_are_refused(tmp_path):
 
 def test_optimal_task_records_solver_status_and_verification(tmp_path):
     ok, why = st.optimal_available()
-    if not ok:
-        pytest.skip(why)
+    assert ok, why
     text = '[sweep.params]\n"arm.EI" = [75.0]\n[tasks]\nrun = ["rigid", "optimal"]\n[optimal]\nK = 200\nverify_result = false\n'
     path = tmp_path / "o.toml"
     path.write_text(BASE.replace("time = 1.0", "time = 2.0") + text)
