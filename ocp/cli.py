@@ -66,6 +66,8 @@ def _cmd_simulate(args) -> int:
             summary[f"peak_abs_{name}"] = float(np.max(np.abs(traj[name])))
     write_summary(out / "summary.json", summary)
     print(f"simulated {scene.name} to t = {traj.t[-1]:g} s: {traj.message}; wrote {out}/trajectory.csv, summary.json")
+    if not traj.success:
+        print(f"flexarm: error: simulation failed: {traj.message}", file=sys.stderr)
     return 0 if traj.success else 1
 
 
