@@ -229,6 +229,15 @@ def _write_input_csv(path: Path, signal: DriveSignal, T: float, column: str, dt:
                 names=(column,)).to_csv(path)
 
 
+def _add_slew_request(parser) -> None:
+    """The arguments every slew command shares: scene, angle, time and the drive limits."""
+    parser.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
+    parser.add_argument("--angle-deg", type=float, default=45.0, help="slew angle theta_T [deg] (default 45)")
+    parser.add_argument("--time", type=float, default=4.0, help="slew time T [s] (default 4)")
+    parser.add_argument("--vmax", type=float, help="input limit [V] (N m for a torque drive; default: the scene's)")
+    parser.add_argument("--imax", type=float, help="current limit [A] (default: the scene's)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -250,13 +259,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=_cmd_simulate)
     des = sub.add_parser("design", help="rigid inverse-dynamics design of a slew, verified on the flexible and rigid "
                                         "models over [0, 2T]")
-    des.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
-    des.add_argument("--angle-deg", type=float, default=45.0, help="slew angle theta_T [deg] (default 45)")
-    des.add_argument("--time", type=float, default=4.0, help="slew time T [s] (default 4)")
+    _add_slew_request(des)
     des.add_argument("--profile", choices=PROFILE_KINDS, default="cycloidal")
     des.add_argument("--accel-fraction", type=float, help="acceleration fraction of the trapezoidal profile")
-    des.add_argument("--vmax", type=float, help="voltage limit [V] (default: the scene's limits.vmax)")
-    des.add_argument("--imax", type=float, help="current limit [A] (default: the scene's limits.imax)")
     des.add_argument("--dt", type=float, default=1e-3, help="sample step of input.csv [s] (default 1 ms)")
     des.add_argument("--out", required=True, help="output folder")
     des.add_argument("--rtol", type=float, default=1e-8)
@@ -264,11 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     des.set_defaults(func=_cmd_design)
     sl = sub.add_parser("slew", help="optimal slew (direct collocation) against rigid, ZV, ZVD and EI designs, each "
                                      "verified on the scene and on a higher-fidelity one")
-    sl.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
-    sl.add_argument("--angle-deg", type=float, default=45.0, help="slew angle [deg] (default 45)")
-    sl.add_argument("--time", type=float, default=4.0, help="slew time T [s] (default 4)")
-    sl.add_argument("--vmax", type=float, help="input limit [V] (N m for a torque drive; default: the scene's)")
-    sl.add_argument("--imax", type=float, help="current limit [A] (default: the scene's)")
+    _add_slew_request(sl)
     sl.add_argument("--robust", help="robust slew over parameter samples, e.g. EI=0.2,payload.mass=0.2 "
                                      "(relative; absolute where the nominal value is 0)")
     sl.add_argument("--K", type=int, help="collocation intervals (default 100; refined if verification asks)")
