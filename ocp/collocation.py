@@ -45,7 +45,6 @@ above). ``Transcription.solve`` raises ``model.errors.SolverFailed`` on any unsu
 from __future__ import annotations
 
 import functools
-import math
 import multiprocessing
 import time
 from dataclasses import dataclass, field
@@ -58,6 +57,11 @@ from model.errors import InputError, SolverFailed
 from model.simulate import DriveSignal
 
 SCHEMES = ("radau", "legendre")
+FIXED_TIME_OBJECTIVE_SCALE = 1e3
+"""Factor on a fixed-time objective handed to the solver: a good slew leaves 1e-6..1e-5 of E_ref, and with an
+objective that small Ipopt's stopping test (scaled dual infeasibility) stalls at "acceptable" after hundreds of
+iterations (em-Ke0.2, K = 100: 270 iterations unscaled, 12 with the factor, same optimum). Reported objectives
+are unscaled."""
 HOLDS = ("linear", "zoh")
 
 
@@ -87,6 +91,31 @@ def collocation_tables(degree: int, scheme: str) -> tuple[np.ndarray, np.ndarray
             basis *= np.poly1d([1.0, -r]) / (tau[j] - r)
         B[j] = basis.integ()(1.0)
     return tau, C, D, B
+
+
+def oscillator_errors(y: float, degree: int, scheme: str) -> tuple[float, float]:
+    """Per-interval errors of the collocation scheme on an undamped oscillator x' = i omega x, y = omega h.
+
+    Returns (relative frequency error |arg R(iy) - y| / y, amplitude loss 1 - |R(iy)|) of the scheme's
+    stability function R (one interval). Gauss-Legendre points lose no amplitude; Radau points damp, so a
+    Radau mesh that under-resolves a mode lets the optimiser believe its vibration dies out.
+    """
+    tau, C, D, _ = collocation_tables(degree, scheme)
+    z = 1j * y
+    X = np.linalg.solve(C[1:, :].T - z * np.eye(degree), -C[0, :])
+    R = D[0] + D[1:] @ X
+    return abs(np.angle(R) - y) / y, 1.0 - abs(R)
+
+
+def intervals_for(omegas, T: float, degree: int, scheme: str, phase_tol: float = 1e-2,
+                  K_min: int = 60, K_max: int = 400) -> int:
+    """Smallest K (a multiple of 10 in [K_min, K_max], else K_max) on which every angular frequency in
+    ``omegas`` [rad/s] accumulates at most ``phase_tol`` of phase plus relative amplitude error over T [s]:
+    omega T (ferr + loss) of ``oscillator_errors`` at y = omega T / K (and y < 2.5, inside one branch of arg)."""
+    def resolved(K: int) -> bool:
+        return all(w * T / K < 2.5 and w * T * sum(oscillator_errors(w * T / K, degree, scheme)) <= phase_tol
+                   for w in omegas)
+    return next((K for K in range(K_min, K_max + 1, 10) if resolved(K)), K_max)
 
 
 @dataclass(frozen=True)
@@ -178,11 +207,11 @@ class Transcription:
         self.nz = nz
         self.nw = 1 + S * d * nx
         # NLP parameters: T (T_ref for free time), theta_T, p of every sample, x scales, u_scale, i_scale,
-        # E_ref, w_vib, w_smooth, w_copper, w_time, and the tip/theta_dot scales
-        self.n_par = 2 + S * self.np + nx + 9
+        # E_ref, w_vib, w_smooth, w_copper, w_time, the tip/theta_dot scales and the objective scale
+        self.n_par = 2 + S * self.np + nx + 10
         z, w, zn, P = (ca.SX.sym("z", nz), ca.SX.sym("w", self.nw), ca.SX.sym("zn", nz),
                        ca.SX.sym("P", self.n_par))
-        T, theta_T, ps, xs, us, iscale, Eref, wv, ws, wc, wt, tipscale, thdscale = self._unpack(P)
+        T, theta_T, ps, xs, us, iscale, Eref, wv, ws, wc, wt, tipscale, thdscale, _ = self._unpack(P)
         T_eff = T * z[self.i_T] if o.free_time else T
         # input at the collocation points
         if o.hold == "linear":
@@ -255,7 +284,8 @@ class Transcription:
         Fmap = self.stage.map(K, "serial")
         G, Ls = Fmap(W[:nz, :], W[nz:, :], Zn, ca.repmat(Pm, 1, K))
         gK, LK, _ = self.terminal(zK, Pm)
-        self.nlp = {"x": ca.vertcat(ca.vec(W), zK), "p": Pm, "f": ca.sum2(Ls) + LK,
+        f_scale = Pm[self.n_par - 1]
+        self.nlp = {"x": ca.vertcat(ca.vec(W), zK), "p": Pm, "f": f_scale * (ca.sum2(Ls) + LK),
                     "g": ca.vertcat(ca.vec(G), gK)}
         rows = np.r_[np.ones(self.n_gap + self.n_coll, bool), np.zeros(self.n_path, bool)]
         self.equality = np.r_[np.tile(rows, K), np.zeros(self.n_term, bool)].tolist()
@@ -267,7 +297,7 @@ class Transcription:
         ps = [P[2 + s * npar: 2 + (s + 1) * npar] for s in range(S)]
         o = 2 + S * npar
         xs = P[o:o + nx]
-        rest = [P[o + nx + k] for k in range(9)]
+        rest = [P[o + nx + k] for k in range(10)]
         return (T, theta_T, ps, xs, *rest)
 
     # ---- solver -------------------------------------------------------------------------------------
@@ -293,7 +323,8 @@ class Transcription:
                    thd_scale=1.0) -> np.ndarray:
         w = {"vib": 1.0, "smooth": 1e-3, "copper": 0.0, "time": 1.0, **(weights or {})}
         return np.r_[T, theta_T, np.concatenate([np.asarray(p, float) for p in ps]), xscale, u_scale, i_scale,
-                     E_ref, w["vib"], w["smooth"], w["copper"], w["time"], tip_scale, thd_scale]
+                     E_ref, w["vib"], w["smooth"], w["copper"], w["time"], tip_scale, thd_scale,
+                     1.0 if self.opts.free_time else FIXED_TIME_OBJECTIVE_SCALE]
 
     def bounds(self, theta_T, xscale, u_scale, i_scale, umax, imax, thd_max=None, tip_max=None,
                thd_scale=1.0, tip_scale=1.0, T_bounds=None):
@@ -398,7 +429,8 @@ class Transcription:
         [V or N m] and imax [A] (None: none), optional |theta_dot| [rad/s] and |tip| [m] bounds.
 
         ``solver``: "ipopt" or "fatrop"; fatrop with ``time_cap`` [s] runs in a forked process that is
-        stopped at the cap, and Ipopt then solves from the same guess (the solution's ``note`` says so).
+        stopped at the cap; when fatrop fails or is stopped, Ipopt solves from the same guess (the solution's
+        ``note`` says so).
         Raises SolverFailed unless the solver reports success.
         """
         tip_scale = max(abs(tip_max), 1e-12) if tip_max else 1.0
@@ -409,13 +441,14 @@ class Transcription:
         args = dict(x0=np.clip(guess, lbx, ubx), p=P, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         note = ""
         start = time.perf_counter()
-        if solver == "fatrop" and time_cap is not None:
-            out = _run_capped(self.solver("fatrop", solver_options), args, time_cap)
+        if solver == "fatrop":
+            fatrop = self.solver("fatrop", solver_options)
+            out = _run(fatrop, args) if time_cap is None else _run_capped(fatrop, args, time_cap)
             if out is None:
                 note = f"fatrop stopped at the {time_cap:g} s time cap; solved by Ipopt instead"
             elif not out["success"]:
                 note = f"fatrop failed ({out['status']}); solved by Ipopt instead"
-            if out is None or not out["success"]:
+            if note:
                 solver = "ipopt"
                 out = _run(self.solver("ipopt"), args)
         else:
@@ -424,7 +457,7 @@ class Transcription:
         if not out["success"]:
             raise SolverFailed(f"{solver} did not solve the slew NLP (K = {self.K}, degree {self.d})",
                                out["status"], out["iterations"])
-        return self._solution(out["x"], float(out["f"]), P, T, theta_T, ps, xscale, u_scale, solver,
+        return self._solution(out["x"], float(out["f"]) / P[-1], P, T, theta_T, ps, xscale, u_scale, solver,
                               out["status"], out["iterations"], elapsed, note)
 
     def _solution(self, v, f, P, T, theta_T, ps, xscale, u_scale, solver, status, iters, elapsed, note):

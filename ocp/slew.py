@@ -18,7 +18,6 @@ robust slews (one input, several parameter samples: mean or worst residual energ
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 from dataclasses import dataclass, field
@@ -30,13 +29,16 @@ from model.dynamics import build_model
 from model.errors import InfeasibleSlew, InputError, SolverFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, simulate
-from ocp.collocation import CollocationSolution, Options, transcribe
+from ocp.collocation import CollocationSolution, Options, intervals_for, transcribe
 from ocp.inverse import peak_values, rigid_design
 from ocp.profiles import make_profile
 from ocp.shaping import ei, shaped_profile, zv, zvd
-from ocp.verify import Verification, collocation_mismatch, high_fidelity, verify
+from ocp.verify import collocation_mismatch, high_fidelity, verify
 
 ELECTRICAL = ("auto", "keep", "eliminate")
+REFINE_TOL = 1e-4
+"""Refine the mesh while the re-simulated vibration energy at T is above this fraction of the rigid design's
+(an amplitude of 1 % of the rigid residual), and above 4 x what the collocation promised."""
 DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
 """Objective weights (see ocp.collocation): vibration energy at T over E_ref (the rigid design's peak
 vibration energy during the slew), smoothness int (du~/dtau)^2 dtau with u~ = u / u_scale, copper losses."""
@@ -51,8 +53,8 @@ class SlewResult:
     K, degree, scheme, hold; optimisation_scene: the scene the NLP was built on (inductance per
     ``electrical``); verification: {"same": Verification, "high_fidelity": Verification} or {};
     rigid_residual: the rigid cycloidal design's residual amplitude [m] on the same and the high-fidelity
-    scene; mismatch: collocation-vs-simulation differences at the knots; refinements: (K, E_col, E_sim)
-    per solve; note: fallbacks and choices made.
+    scene (rigid_verification: its Verifications, rigid_signal: its drive); mismatch: collocation-vs-simulation differences at the knots; refinements: (K, E_col, E_sim)
+    per solve; note: fallbacks and choices made; robust: the {field: fraction} box of a robust slew or None.
     """
 
     scene: Scene
@@ -76,9 +78,12 @@ class SlewResult:
     imax: float | None
     verification: dict = field(default_factory=dict)
     rigid_residual: dict = field(default_factory=dict)
+    rigid_verification: dict = field(default_factory=dict)
+    rigid_signal: DriveSignal | None = None
     mismatch: dict = field(default_factory=dict)
     refinements: list = field(default_factory=list)
     note: str = ""
+    robust: dict | None = None
 
     def residual_fraction(self, which: str = "same") -> float | None:
         """Residual amplitude as a fraction of the rigid design's on the same / high-fidelity scene."""
@@ -121,7 +126,7 @@ class SlewResult:
                "collocation_peak_input": float(np.max(np.abs(self.collocation.u_knots))),
                "collocation_peak_current": _nanmax(self.collocation.current_colloc, self.collocation.current_knots),
                "mismatch": self.mismatch, "refinements": self.refinements, "note": self.note,
-               "rigid_residual": self.rigid_residual}
+               "rigid_residual": self.rigid_residual, "robust": self.robust}
         for key, v in self.verification.items():
             out[key] = v.to_dict()
             out[f"{key}_residual_fraction_of_rigid"] = self.residual_fraction(key)
@@ -253,17 +258,20 @@ def _sample_scenes(scene: Scene, robust: dict | None) -> list[Scene]:
 
 
 def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = None, imax: float | None = None,
-                 *, K: int | None = None, degree: int = 3, scheme: str = "radau", hold: str = "linear",
-                 solver: str = "ipopt", weights: dict | None = None, electrical: str = "auto",
+                 *, K: int | None = None, degree: int = 3, scheme: str = "legendre", hold: str = "linear",
+                 solver: str = "fatrop", weights: dict | None = None, electrical: str = "auto",
                  robust: dict | None = None, worst_case: bool = True, theta_dot_max: float | None = None,
                  tip_max: float | None = None, verify_result: bool = True, refine: bool = True,
-                 max_K: int = 200, fatrop_time_cap: float | None = 10.0, solver_options: dict | None = None,
+                 max_K: int = 400, fatrop_time_cap: float | None = 60.0, solver_options: dict | None = None,
                  raise_infeasible: bool = True) -> SlewResult:
     """The optimal rest-to-rest slew of ``theta_T`` [rad] in ``T`` [s] on ``scene`` under |V| <= vmax [V]
     (the input bound: N m for a torque drive) and |i| <= imax [A] (defaults: the scene's limits).
 
-    K intervals (default: about 25 per period of the highest optimised mode, clipped to 60..200), collocation
-    ``degree`` 1..5 on ``scheme`` points, input ``hold``. ``robust``: {dotted scene field: fraction}, e.g.
+    K intervals (default ``default_intervals``: the first two coupled modes resolved to 1e-2 rad of phase over
+    the slew, 60..400), collocation ``degree`` 1..5 on ``scheme`` points (Legendre by default: no numerical
+    damping of the modes; Radau damps an under-resolved mode, which the optimiser then relies on), input
+    ``hold``. The mesh is doubled (up to ``max_K``) while the re-simulated vibration energy at T exceeds both
+    4 x the collocation's and REFINE_TOL x the rigid design's. ``robust``: {dotted scene field: fraction}, e.g.
     {"arm.EI": 0.2, "payload.mass": 0.2} -> the nominal and the box corners share the input, minimising the
     worst (``worst_case``) or mean vibration energy. Raises InfeasibleSlew (with ``shortest_time``) when no
     input within the limits reaches theta_T at rest in T, SolverFailed when the solver fails otherwise.
@@ -275,7 +283,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     vmax, imax = _limits(scene, vmax, imax)
     weights = {**DEFAULT_WEIGHTS, **(weights or {})}
     if K is None:
-        K = default_intervals(scene, T)
+        K = default_intervals(scene, T, degree, scheme)
     opt_scene, choice = optimisation_scene(scene, T, K, electrical)
     samples = _sample_scenes(opt_scene, robust)
     rigid_min = None
@@ -316,22 +324,28 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
         E_sim = _simulated_energy_at_T(models[0], sol.signal, T)
         E_col = float(sol.vibration_energy[0])
         history.append({"K": K, "E_collocation": E_col, "E_simulated": E_sim})
-        if E_sim <= max(4.0 * E_col, 1e-6 * ref["E_ref"]) or 2 * K > max_K:
+        if E_sim <= max(4.0 * E_col, REFINE_TOL * ref["E_rigid_T"][0]) or 2 * K > max_K:
             break
-        note.append(f"K = {K}: simulated E(T) {E_sim:.3g} J > 4 x collocation {E_col:.3g} J; refined to K = {2 * K}")
+        note.append(f"K = {K}: simulated E(T) {E_sim:.3g} J > 4 x collocation {E_col:.3g} J and "
+                    f"{REFINE_TOL:g} x the rigid design's; refined to K = {2 * K}")
         K *= 2
     res = SlewResult(scene, theta_T, T, result_sol.signal, result_sol.solver, result_sol.status,
                      result_sol.iterations, result_sol.solve_time_s, total, result_sol.objective, result_sol, K,
                      degree, scheme, hold, opt_scene, choice, vmax, imax, refinements=history,
-                     note="; ".join(note))
+                     note="; ".join(note), robust=dict(robust) if robust else None)
     if verify_result:
-        _verify_into(res, ref["design"])
+        _verify_into(res)
     return res
 
 
-def default_intervals(scene: Scene, T: float) -> int:
-    """Default number of intervals: 100 (rigid: 60); the verification refines it where needed."""
-    return 60 if scene.model.rigid else 100
+def default_intervals(scene: Scene, T: float, degree: int = 3, scheme: str = "legendre") -> int:
+    """Default number of intervals for a slew of T [s]: the first two coupled modes of the scene's model
+    resolved to 1e-2 rad of accumulated phase error (``ocp.collocation.intervals_for``), 60..400; 60 for a
+    rigid model. The verification refines it where the re-simulation disagrees."""
+    if scene.model.rigid:
+        return 60
+    omegas = coupled_frequencies(build_model(scene))[:2]
+    return intervals_for(omegas, T, degree, scheme)
 
 
 def _simulated_energy_at_T(model, signal: DriveSignal, T: float) -> float:
@@ -339,12 +353,16 @@ def _simulated_energy_at_T(model, signal: DriveSignal, T: float) -> float:
     return float(traj["vibration_energy"][-1])
 
 
-def _verify_into(res: SlewResult, rigid) -> None:
+def _verify_into(res: SlewResult) -> None:
+    """Verify the optimal and the rigid cycloidal design (the reference of the residual fractions) on the scene
+    and on its high-fidelity version; the collocation-vs-simulation mismatch on the optimisation scene."""
     scene, T, th = res.scene, res.T, res.theta_T
     hifi = high_fidelity(scene)
+    rigid = rigid_design(scene, make_profile("cycloidal", th, T)).signal
     res.verification = {"same": verify(scene, res.signal, T, th), "high_fidelity": verify(hifi, res.signal, T, th)}
-    res.rigid_residual = {"same": verify(scene, rigid.signal, T, th).metrics.residual_amplitude,
-                          "high_fidelity": verify(hifi, rigid.signal, T, th).metrics.residual_amplitude}
+    res.rigid_signal = rigid
+    res.rigid_verification = {"same": verify(scene, rigid, T, th), "high_fidelity": verify(hifi, rigid, T, th)}
+    res.rigid_residual = {k: v.metrics.residual_amplitude for k, v in res.rigid_verification.items()}
     res.mismatch = collocation_mismatch(res.optimisation_scene, res.signal, res.collocation.t,
                                         res.collocation.x[0])
 

@@ -77,8 +77,15 @@ def test_resimulated_slew_within_tolerances(small_slew):
 def test_forced_failure_raises_solver_failed():
     scene = load_scene("em-Ke0.2").with_model(modes=1)
     with pytest.raises(SolverFailed) as info:
-        optimal_slew(scene, THETA_T, T, K=20, solver_options={"max_iter": 1}, verify_result=False)
+        optimal_slew(scene, THETA_T, T, K=20, solver="ipopt", solver_options={"max_iter": 1}, verify_result=False)
     assert info.value.iterations is not None and "Maximum" in info.value.status
+
+
+def test_failed_fatrop_falls_back_to_ipopt_and_says_so():
+    scene = load_scene("em-Ke0.2").with_model(modes=1)
+    res = optimal_slew(scene, THETA_T, T, K=20, solver="fatrop", solver_options={"max_iter": 1},
+                       verify_result=False)
+    assert res.solver == "ipopt" and "fatrop failed" in res.note
 
 
 def test_zoh_hold_exports_a_zoh_signal():

@@ -54,24 +54,22 @@ def test_optimal_residual_below_rigid_and_zvd_two_modes(name, theta_T, T, beats_
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,theta_T,T", [
-    pytest.param("em-Ke0.2", math.pi / 4, 2.2, marks=pytest.mark.xfail(
-        strict=True, run=False,
-        reason="open (issue 4): measured K=200: 50 um (2.7 % of rigid) vs ZVD 44 um (ZVD breaks imax)")),
-    ("lab-link", math.pi / 2, 0.6)])
-def test_optimal_residual_below_rigid_and_zvd_full_scene(name, theta_T, T):
+@pytest.mark.parametrize("name,theta_T,T,vmax,imax", [("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0),
+                                                      ("lab-link", math.pi / 2, 0.6, 10.0, 1.0),
+                                                      ("jsv-3m", math.pi / 6, 2.0, None, None)])
+def test_optimal_slew_meets_the_issue_targets_on_the_hard_scenes(name, theta_T, T, vmax, imax):
+    """The issue's targets with the defaults (Legendre, frequency-based K, verification refinement): re-simulated
+    from the exported signal, at most 1 % of the rigid design's residual on the scene itself and 5 % on the
+    high-fidelity scene (modes + 3, exact shortening), within the limits. Measured margins (BENCHMARKS.md):
+    0.02-0.08 % and 0.1-4.1 %, so the 1 %/5 % bounds are the issue's, not loosened to the result."""
     scene = load_scene(name)
-    res = optimal_slew(scene, theta_T, T, K=200, refine=False)
-    b = baselines(scene, theta_T, T)
-    r_opt = res.verification["same"].metrics.residual_amplitude
-    assert r_opt < 0.05 * _residual(scene, b["rigid"].signal, T, theta_T)
-    assert r_opt < _residual(scene, b["zvd"].signal, T, theta_T)
-    assert res.verification["high_fidelity"].metrics.residual_amplitude < 0.1 * res.rigid_residual["high_fidelity"]
+    res = optimal_slew(scene, theta_T, T, vmax, imax)
+    assert res.within_limits
+    assert res.residual_fraction("same") < 0.01
+    assert res.residual_fraction("high_fidelity") < 0.05
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, run=False,
-                   reason="open (issue 4): the robust epigraph NLP (3 samples, K=60) hits Ipopt's 500 iterations")
 def test_robust_worst_case_below_nominal_slews():
     """One input shared by EI -10 %, nominal, +10 %: its worst residual over the band is below the nominal
     slew's worst residual there."""
