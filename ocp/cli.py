@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -134,99 +133,22 @@ def _parse_robust(text: str | None) -> dict | None:
 
 
 def _cmd_slew(args) -> int:
-    from ocp.slew import baselines, optimal_slew
-    from ocp.verify import high_fidelity
+    from ocp.comparison import compare_slews
+    from ocp.slew import optimal_slew
     scene = load_scene(args.scene)
     theta_T, T = np.radians(args.angle_deg), args.time
     vmax = scene.limits.vmax if args.vmax is None else args.vmax
     imax = scene.limits.imax if args.imax is None else args.imax
-    out = Path(args.out)
-    result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, solver=args.solver,
-                          robust=_parse_robust(args.robust), hold=args.hold)
-    out.mkdir(parents=True, exist_ok=True)
-    hifi = high_fidelity(scene)
-    column = "voltage" if scene.drive.kind == "voltage" else "torque"
-    designs = {name: b for name, b in baselines(scene, theta_T, T, vmax, imax).items()}
-    summary = {"scene": scene.name, "level": scene.model.level, "drive": scene.drive.kind,
-               "angle_deg": args.angle_deg, "time": T, "vmax": vmax, "imax": imax,
-               "high_fidelity_scene": {"modes": hifi.model.modes, "shortening": hifi.model.shortening}}
-    table = {}
-    signals = {name: b.signal for name, b in designs.items()}
-    signals["optimal"] = result.signal
-    for name, signal in signals.items():
-        if name == "optimal":
-            same, hf = result.verification["same"], result.verification["high_fidelity"]
-        else:
-            same, hf = verify(scene, signal, T, theta_T), verify(hifi, signal, T, theta_T)
-        _write_input_csv(out / f"{name}_input.csv", signal, T, column)
-        same.trajectory.to_csv(out / f"{name}_trajectory.csv")
-        hf.trajectory.to_csv(out / f"{name}_trajectory_hifi.csv")
-        design_figures(out / f"{name}_figures", signal, {"model": same, "high-fidelity": hf}, T, theta_T)
-        peak_v, peak_i = same.peak_voltage, same.peak_current
-        if name == "optimal":
-            within = result.within_limits
-        else:
-            within = designs[name].within_limits
-        entry = {"residual_amplitude": same.metrics.residual_amplitude, "angle_error": same.metrics.angle_error_T,
-                 "peak_voltage": peak_v, "peak_current": peak_i, "peak_torque": same.peak_torque,
-                 "within_limits": bool(within),
-                 "high_fidelity_residual_amplitude": hf.metrics.residual_amplitude,
-                 "high_fidelity_angle_error": hf.metrics.angle_error_T,
-                 "high_fidelity": hf.to_dict(), "model": same.to_dict()}
-        if name == "optimal":
-            entry.update(result.to_dict())
-            entry.pop("same", None)
-        summary[name] = entry
-        table[name] = entry
-    # a slew is only "optimal" after verification: flag one that leaves more than the rigid design
-    beats_rigid = table["optimal"]["residual_amplitude"] < table["rigid"]["residual_amplitude"]
-    summary["optimal"]["verified_better_than_rigid"] = bool(beats_rigid)
-    write_summary(out / "summary.json", summary)
-    unit = "V" if column == "voltage" else "N m"
-    print(f"slew of {args.angle_deg:g} deg in {T:g} s on {scene.name} ({scene.drive.kind} drive, "
-          f"limits {vmax} {unit}, {imax} A); high fidelity: {hifi.model.modes} modes, exact shortening")
-    print(f"  {'design':<8} {'residual [m]':>13} {'hifi res. [m]':>13} {'angle err':>11} {'peak ' + unit:>9} "
-          f"{'peak A':>8} {'limits':>7}")
-    for name, e in table.items():
-        pk = e["peak_voltage"] if column == "voltage" else e["peak_torque"]
-        print(f"  {name:<8} {e['residual_amplitude']:>13.4g} {e['high_fidelity_residual_amplitude']:>13.4g} "
-              f"{e['angle_error']:>11.3g} {pk:>9.4g} {'-' if e['peak_current'] is None else format(e['peak_current'], '8.4g'):>8} "
-              f"{'ok' if e['within_limits'] else 'BROKEN':>7}")
-    print(f"  optimal: {result.solver} {result.status}, {result.iterations} iterations, "
-          f"{result.solve_time_s:.3g} s (K = {result.K}, degree {result.degree}, electrical pole {result.electrical})"
-          + (f"; {result.note}" if result.note else ""))
-    if not beats_rigid:
+    result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, scheme=args.scheme,
+                          solver=args.solver, robust=_parse_robust(args.robust), hold=args.hold)
+    comparison = compare_slews(scene, theta_T, T, vmax, imax, result)
+    out = comparison.write(args.out)
+    print(comparison.table())
+    if not comparison.optimal_beats_rigid:
         print("  WARNING: re-simulated, the optimal input leaves MORE residual vibration than the rigid design "
               "(the collocation mesh does not resolve the model's modes); do not use it", file=sys.stderr)
     print(f"wrote {out}/summary.json, <name>_input.csv, trajectories and figures")
     return 0
-
-
-def _write_input_csv(path: Path, signal: DriveSignal, T: float, column: str, dt: float = 1e-3) -> None:
-    """The drive on a grid of step <= dt [s] plus every sample (exact for a linear hold; a zoh signal gets
-    the pair of values at each jump), header ``t,<column>``."""
-    grid = np.linspace(0.0, T, int(math.ceil(T / dt - 1e-9)) + 1)
-    if signal.hold == "zoh":
-        jumps = signal.t[(signal.t > 0) & (signal.t <= T)]
-        t = np.r_[grid, jumps, jumps]
-        left = np.r_[np.zeros(grid.size), np.ones(jumps.size), np.zeros(jumps.size)]
-        order = np.lexsort((-left, t))
-        t, left = t[order], left[order]
-        values = signal(t)[:, 0]
-        idx = np.clip(np.searchsorted(signal.t, t, side="left") - 1, 0, signal.t.size - 1)
-        values = np.where(left > 0, signal.values[idx, 0], values)
-    else:
-        t = np.unique(np.r_[grid, signal.t[signal.t <= T]])
-        values = signal(t)[:, 0]
-        jumps = signal.t[1:][np.diff(signal.t) == 0]
-        for b in jumps:        # keep a jump sharp: left and right values at the same time
-            k = np.flatnonzero(signal.t == b)
-            t = np.r_[t, b]
-            values = np.r_[values, signal.values[k[0], 0]]
-        order = np.argsort(t, kind="stable")
-        t, values = t[order], values[order]
-    DriveSignal(t, values[:, None], hold=signal.hold if signal.hold == "linear" else "linear",
-                names=(column,)).to_csv(path)
 
 
 def _add_slew_request(parser) -> None:
@@ -272,10 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_slew_request(sl)
     sl.add_argument("--robust", help="robust slew over parameter samples, e.g. EI=0.2,payload.mass=0.2 "
                                      "(relative; absolute where the nominal value is 0)")
-    sl.add_argument("--K", type=int, help="collocation intervals (default 100; refined if verification asks)")
+    sl.add_argument("--K", type=int, help="collocation intervals (default: the first two modes resolved; refined "
+                                          "if verification asks)")
     sl.add_argument("--degree", type=int, default=3, help="collocation degree 1..5 (default 3)")
+    sl.add_argument("--scheme", choices=("legendre", "radau"), default="legendre",
+                    help="collocation points (default legendre)")
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")
-    sl.add_argument("--solver", choices=("ipopt", "fatrop"), default="ipopt")
+    sl.add_argument("--solver", choices=("fatrop", "ipopt"), default="fatrop",
+                    help="NLP solver (default fatrop; Ipopt takes over when fatrop fails or passes 60 s)")
     sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
     sl.set_defaults(func=_cmd_slew)
     add_study_parser(sub)

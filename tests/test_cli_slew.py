@@ -25,7 +25,7 @@ def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
         entry = summary[name]
         for key in ("residual_amplitude", "angle_error", "peak_voltage", "peak_current", "within_limits"):
             assert key in entry
-    assert summary["optimal"]["solver"] == "ipopt" and summary["optimal"]["within_limits"]
+    assert summary["optimal"]["solver"] in ("fatrop", "ipopt") and summary["optimal"]["within_limits"]
     assert summary["optimal"]["residual_amplitude"] < summary["zvd"]["residual_amplitude"]
     header = (tmp_path / "optimal_input.csv").read_text().splitlines()[0]
     assert header == "t,voltage"

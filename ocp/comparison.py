@@ -1,0 +1,171 @@
+"""The main job's comparison: the rigid and shaped baselines and the optimal slew, each verified the same way.
+
+``compare_slews(scene, theta_T, T, vmax, imax, result)`` verifies every baseline of ``ocp.slew.baselines`` on the
+scene and on its high-fidelity version (``ocp.verify.high_fidelity``) and takes the optimal slew's own
+verification from ``result`` (an ``ocp.slew.SlewResult``); ``Comparison.summary()`` is the ``summary.json`` of
+``flexarm slew`` (one entry per design name: ``residual_amplitude`` [m], ``angle_error`` [rad], ``peak_voltage``
+[V], ``peak_current`` [A], ``peak_torque`` [N m], ``within_limits``, the high-fidelity figures, and for the
+optimal slew its solver figures), ``Comparison.write(out)`` writes the CSV files and figures.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from model.scene import Scene
+from model.simulate import DriveSignal, write_summary
+from ocp.report import design_figures
+from ocp.slew import SlewResult, baselines
+from ocp.verify import Verification, high_fidelity, verify
+
+DESIGNS = ("rigid", "zv", "zvd", "ei", "optimal")
+
+
+@dataclass(eq=False)
+class Design:
+    """One verified design: its drive signal, the verification on the scene and on the high-fidelity scene."""
+
+    name: str
+    signal: DriveSignal
+    same: Verification
+    high_fidelity: Verification
+    within_limits: bool
+
+    def entry(self) -> dict:
+        s, h = self.same, self.high_fidelity
+        return {"residual_amplitude": s.metrics.residual_amplitude, "angle_error": s.metrics.angle_error_T,
+                "peak_voltage": s.peak_voltage, "peak_current": s.peak_current, "peak_torque": s.peak_torque,
+                "within_limits": bool(self.within_limits),
+                "high_fidelity_residual_amplitude": h.metrics.residual_amplitude,
+                "high_fidelity_angle_error": h.metrics.angle_error_T,
+                "high_fidelity": h.to_dict(), "model": s.to_dict()}
+
+
+@dataclass(eq=False)
+class Comparison:
+    """The designs of one slew request (ordered as ``DESIGNS``), the optimal ``SlewResult`` and the scenes."""
+
+    scene: Scene
+    hifi: Scene
+    theta_T: float
+    T: float
+    vmax: float | None
+    imax: float | None
+    designs: dict
+    result: SlewResult
+
+    @property
+    def input_column(self) -> str:
+        return "voltage" if self.scene.drive.kind == "voltage" else "torque"
+
+    def residual(self, name: str, which: str = "same") -> float:
+        d = self.designs[name]
+        return (d.same if which == "same" else d.high_fidelity).metrics.residual_amplitude
+
+    @property
+    def optimal_beats_rigid(self) -> bool:
+        """A slew is only "optimal" after verification: does it leave less than the rigid design?"""
+        return self.residual("optimal") < self.residual("rigid")
+
+    def summary(self) -> dict:
+        s = self.scene
+        out = {"scene": s.name, "level": s.model.level, "drive": s.drive.kind,
+               "angle_deg": math.degrees(self.theta_T), "time": self.T, "vmax": self.vmax, "imax": self.imax,
+               "high_fidelity_scene": {"modes": self.hifi.model.modes, "shortening": self.hifi.model.shortening}}
+        for name, d in self.designs.items():
+            out[name] = d.entry()
+        opt = out["optimal"]
+        opt.update(self.result.to_dict())
+        opt.pop("same", None)
+        opt["verified_better_than_rigid"] = bool(self.optimal_beats_rigid)
+        for name in self.designs:
+            for which in ("same", "high_fidelity"):
+                rigid = self.residual("rigid", which)
+                out[name][f"{which}_residual_fraction_of_rigid"] = (self.residual(name, which) / rigid
+                                                                   if rigid > 0 else None)
+        return out
+
+    def write(self, out: str | Path, figures: bool = True) -> Path:
+        """``out/<name>_input.csv`` (header ``t,<voltage|torque>``, 1 ms grid plus every sample),
+        ``<name>_trajectory.csv`` and ``<name>_trajectory_hifi.csv``, figures, and ``summary.json``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        for name, d in self.designs.items():
+            write_input_csv(out / f"{name}_input.csv", d.signal, self.T, self.input_column)
+            d.same.trajectory.to_csv(out / f"{name}_trajectory.csv")
+            d.high_fidelity.trajectory.to_csv(out / f"{name}_trajectory_hifi.csv")
+            if figures:
+                design_figures(out / f"{name}_figures", d.signal, {"model": d.same, "high-fidelity": d.high_fidelity},
+                               self.T, self.theta_T)
+        write_summary(out / "summary.json", self.summary())
+        return out
+
+    def table(self) -> str:
+        """The comparison table printed by ``flexarm slew``."""
+        unit = "V" if self.input_column == "voltage" else "N m"
+        r = self.result
+        lines = [f"slew of {math.degrees(self.theta_T):g} deg in {self.T:g} s on {self.scene.name} "
+                 f"({self.scene.drive.kind} drive, limits {self.vmax} {unit}, {self.imax} A); high fidelity: "
+                 f"{self.hifi.model.modes} modes, {self.hifi.model.shortening} shortening",
+                 f"  {'design':<8} {'residual [m]':>13} {'% of rigid':>10} {'hifi res. [m]':>13} {'% of rigid':>10} "
+                 f"{'angle err':>10} {'peak ' + unit:>9} {'peak A':>8} {'limits':>7}"]
+        for name, d in self.designs.items():
+            e = d.entry()
+            pk = e["peak_voltage"] if self.input_column == "voltage" else e["peak_torque"]
+            cur = "-" if e["peak_current"] is None else f"{e['peak_current']:.4g}"
+            pct = [100 * self.residual(name, w) / max(self.residual("rigid", w), 1e-300)
+                   for w in ("same", "high_fidelity")]
+            lines.append(f"  {name:<8} {e['residual_amplitude']:>13.4g} {pct[0]:>10.3g} "
+                         f"{e['high_fidelity_residual_amplitude']:>13.4g} {pct[1]:>10.3g} {e['angle_error']:>10.2g} "
+                         f"{pk:>9.4g} {cur:>8} {'ok' if e['within_limits'] else 'BROKEN':>7}")
+        lines.append(f"  optimal: {r.solver} {r.status}, {r.iterations} iterations, {r.solve_time_s:.3g} s "
+                     f"(K = {r.K}, {r.scheme} degree {r.degree}, electrical pole {r.electrical}"
+                     + (f", robust over {r.robust}" if r.robust else "") + ")" + (f"; {r.note}" if r.note else ""))
+        return "\n".join(lines)
+
+
+def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult) -> Comparison:
+    """Verify the baselines of the request and collect them with the (already verified) optimal ``result``."""
+    hifi = high_fidelity(scene)
+    designs = {}
+    for name, b in baselines(scene, theta_T, T, vmax, imax).items():
+        known = result.rigid_verification if name == "rigid" and _same_signal(result.rigid_signal, b.signal) else {}
+        designs[name] = Design(name, b.signal, known.get("same") or verify(scene, b.signal, T, theta_T),
+                               known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T), b.within_limits)
+    v = result.verification
+    designs["optimal"] = Design("optimal", result.signal, v["same"], v["high_fidelity"], result.within_limits)
+    return Comparison(scene, hifi, theta_T, T, result.vmax, result.imax, designs, result)
+
+
+def _same_signal(a: DriveSignal | None, b: DriveSignal) -> bool:
+    return a is not None and a.hold == b.hold and np.array_equal(a.t, b.t) and np.array_equal(a.values, b.values)
+
+
+def write_input_csv(path: Path, signal: DriveSignal, T: float, column: str, dt: float = 1e-3) -> None:
+    """The drive on a grid of step <= dt [s] plus every sample (exact for a linear hold; a zoh signal gets
+    the pair of values at each jump), header ``t,<column>``."""
+    grid = np.linspace(0.0, T, int(math.ceil(T / dt - 1e-9)) + 1)
+    if signal.hold == "zoh":
+        jumps = signal.t[(signal.t > 0) & (signal.t <= T)]
+        t = np.r_[grid, jumps, jumps]
+        left = np.r_[np.zeros(grid.size), np.ones(jumps.size), np.zeros(jumps.size)]
+        order = np.lexsort((-left, t))
+        t, left = t[order], left[order]
+        values = signal(t)[:, 0]
+        idx = np.clip(np.searchsorted(signal.t, t, side="left") - 1, 0, signal.t.size - 1)
+        values = np.where(left > 0, signal.values[idx, 0], values)
+    else:
+        t = np.unique(np.r_[grid, signal.t[signal.t <= T]])
+        values = signal(t)[:, 0]
+        jumps = signal.t[1:][np.diff(signal.t) == 0]
+        for b in jumps:        # keep a jump sharp: left and right values at the same time
+            k = np.flatnonzero(signal.t == b)
+            t = np.r_[t, b]
+            values = np.r_[values, signal.values[k[0], 0]]
+        order = np.argsort(t, kind="stable")
+        t, values = t[order], values[order]
+    DriveSignal(t, values[:, None], hold="linear", names=(column,)).to_csv(path)

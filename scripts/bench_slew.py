@@ -1,0 +1,110 @@
+"""Benchmark of the optimal slews (issue: optimal slews): solve times, the hard cases, robustness, minimum time.
+
+    python scripts/bench_slew.py [--json docs/bench_slew.json] [--skip cases,robust,mintime]
+
+(The solve-time comparison fatrop / Ipopt / rockit on one built NLP is ``scripts/bench_slew_rockit.py``.)
+
+1. Hard cases (the issue's targets): the optimal slew with its defaults (``ocp.slew.optimal_slew``), verified on
+   the scene and on the high-fidelity scene, against the rigid cycloidal design and ZVD (``ocp.comparison``).
+2. Robust slew: em-Ke0.2 with one input for EI -10 %, nominal, +10 %, against ZVD at EI x {0.9 .. 1.1}.
+3. Minimum time: em-Ke0.2, pi/4 at 24 V / 10 A with zero residual vibration, verified.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+
+from model.scene import load_scene
+from ocp.comparison import compare_slews
+from ocp.slew import baselines, minimum_time_slew, optimal_slew
+from ocp.verify import high_fidelity, verify
+
+EM_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)
+HARD_CASES = [("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0), ("jsv-3m", math.pi / 6, 2.0, None, None),
+              ("lab-link", math.pi / 2, 0.6, 10.0, 1.0), ("em-cantilever", math.pi / 4, 4.0, 24.0, 10.0)]
+BAND = (0.9, 0.95, 1.0, 1.05, 1.1)
+
+
+def hard_cases() -> list[dict]:
+    rows = []
+    for name, theta_T, T, vmax, imax in HARD_CASES:
+        scene = load_scene(name)
+        t0 = time.perf_counter()
+        res = optimal_slew(scene, theta_T, T, vmax, imax)
+        wall = time.perf_counter() - t0
+        cmp = compare_slews(scene, theta_T, T, vmax, imax, res)
+        row = {"scene": name, "angle_deg": math.degrees(theta_T), "T": T, "vmax": vmax, "imax": imax,
+               "K": res.K, "scheme": res.scheme, "solver": res.solver, "iterations": res.iterations,
+               "solve_s": res.total_solve_time_s, "wall_s": wall, "within_limits": res.within_limits}
+        for design in ("rigid", "zvd", "optimal"):
+            for which in ("same", "high_fidelity"):
+                row[f"{design}_{which}"] = cmp.residual(design, which)
+        row["zvd_within_limits"] = cmp.designs["zvd"].within_limits
+        row["optimal_fraction_same"] = row["optimal_same"] / row["rigid_same"]
+        row["optimal_fraction_hifi"] = row["optimal_high_fidelity"] / row["rigid_high_fidelity"]
+        rows.append(row)
+        print(f"  {name}: optimal {100 * row['optimal_fraction_same']:.3g} % of rigid (hifi "
+              f"{100 * row['optimal_fraction_hifi']:.3g} %), {wall:.1f} s", flush=True)
+    return rows
+
+
+def robust_band(fraction: float = 0.1) -> dict:
+    name, theta_T, T, vmax, imax = EM_CASE
+    scene = load_scene(name)
+    t0 = time.perf_counter()
+    robust = optimal_slew(scene, theta_T, T, vmax, imax, robust={"arm.EI": fraction}, verify_result=False)
+    wall = time.perf_counter() - t0
+    nominal = optimal_slew(scene, theta_T, T, vmax, imax, verify_result=False)
+    zvd = baselines(scene, theta_T, T, vmax, imax)["zvd"]
+    rows = []
+    for f in BAND:
+        s = scene.replace("arm.EI", scene.arm.EI * f)
+        rows.append({"EI_factor": f, **{k: verify(s, sig, T, theta_T).metrics.residual_amplitude for k, sig in
+                                        (("robust", robust.signal), ("nominal", nominal.signal),
+                                         ("zvd", zvd.signal))}})
+    return {"scene": name, "fraction": fraction, "wall_s": wall, "iterations": robust.iterations,
+            "status": robust.status, "zvd_within_limits": zvd.within_limits, "band": rows,
+            "robust_beats_zvd_everywhere": all(r["robust"] < r["zvd"] for r in rows)}
+
+
+def minimum_time() -> dict:
+    name, theta_T, _, vmax, imax = EM_CASE
+    scene = load_scene(name)
+    t0 = time.perf_counter()
+    mt = minimum_time_slew(scene, theta_T, vmax, imax)
+    wall = time.perf_counter() - t0
+    v = verify(scene, mt.signal, mt.T, theta_T)
+    hv = verify(high_fidelity(scene), mt.signal, mt.T, theta_T)
+    return {"scene": name, "T_min": mt.T, "wall_s": wall, "iterations": mt.solution.iterations,
+            "residual_same": v.metrics.residual_amplitude, "residual_hifi": hv.metrics.residual_amplitude,
+            "angle_error": v.metrics.angle_error_T, "peak_voltage": v.peak_voltage, "peak_current": v.peak_current}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--skip", default="", help="comma-separated parts to skip: cases, robust, mintime")
+    args = ap.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
+    out = {"date": time.strftime("%Y-%m-%d")}
+    if "cases" not in skip:
+        print("hard cases")
+        out["cases"] = hard_cases()
+    if "robust" not in skip:
+        out["robust"] = robust_band()
+        print("robust: " + json.dumps(out["robust"]))
+    if "mintime" not in skip:
+        out["minimum_time"] = minimum_time()
+        print("minimum time: " + json.dumps(out["minimum_time"]))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
