@@ -26,6 +26,12 @@ Rest at theta = 0 at t = 0 (input starting from 0: a voltage jump at 0 would exc
 pole the mesh does not resolve) and hub at rest at theta_T at T (theta_dot = 0, current 0, input 0 for the
 linear hold) are bounds on z_0 and z_K.
 
+Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T; every other
+sample counts its whole mechanical energy at T (the hub's motion included) in place of the vibration energy.
+Rest bounds on every sample would be near-duplicate rows (the samples' hub angles answer the input almost
+identically), and that degenerate NLP failed (em-Ke0.2, EI +-10 %, K = 60: fatrop failed, Ipopt
+Error_In_Step_Computation after 336 iterations).
+
 Path rows (each a scaled value whose bounds are set at solve time, +-inf when no limit): the input and the
 current at every collocation point and at every knot, optionally theta_dot and tip deflection there.
 
@@ -263,7 +269,8 @@ class Transcription:
         E = []
         for s, m in enumerate(self.models):
             xK = xs * z[s * nx:(s + 1) * nx]
-            E.append(m.output(xK, ca.SX(np.zeros(m.nu)), ps[s])[m.output_index("vibration_energy")] / Eref)
+            measure = "vibration_energy" if s == 0 else "energy"
+            E.append(m.output(xK, ca.SX(np.zeros(m.nu)), ps[s])[m.output_index(measure)] / Eref)
         if self.i_eta is not None:
             gK = ca.vertcat(*[z[self.i_eta] - e for e in E])   # eta - E_s >= 0
             LK = wv * z[self.i_eta]
@@ -350,12 +357,11 @@ class Transcription:
         lbx[self.i_u] = ubx[self.i_u] = 0.0   # the drive starts from 0 (linear: no jump at t = 0)
         # terminal: hub at rest at theta_T, current 0, input 0 (linear hold)
         o = K * (nz + nw)
-        for s in range(S):
-            lbx[o + s * nx + th] = ubx[o + s * nx + th] = 1.0
-            lbx[o + s * nx + thd] = ubx[o + s * nx + thd] = 0.0
-            if self.has_current_state:
-                ci = self.state_names.index("current")
-                lbx[o + s * nx + ci] = ubx[o + s * nx + ci] = 0.0
+        lbx[o + th] = ubx[o + th] = 1.0          # the nominal sample only (see the module docstring)
+        lbx[o + thd] = ubx[o + thd] = 0.0
+        if self.has_current_state:
+            ci = self.state_names.index("current")
+            lbx[o + ci] = ubx[o + ci] = 0.0
         if self.opts.hold == "linear":
             lbx[o + self.i_u] = ubx[o + self.i_u] = 0.0
         # path rows

@@ -309,7 +309,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                            thd_max=theta_dot_max, tip_max=tip_max)
         except SolverFailed as exc:
             if raise_infeasible and "nfeasib" in str(exc.status):
-                shortest = minimum_time_slew(scene, theta_T, vmax, imax, K=K, degree=degree,
+                shortest = minimum_time_slew(scene, theta_T, vmax, imax, degree=degree,
                                              electrical=electrical).T if prev is None else None
                 raise _infeasible(scene, theta_T, T, vmax, imax, shortest) from None
             raise
@@ -406,24 +406,29 @@ def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 60) ->
     key = (scene, theta_T, vmax, imax, K)
     if key not in _RIGID_MIN_CACHE:
         rigid = scene.with_model(rigid=True)
-        _RIGID_MIN_CACHE[key] = minimum_time_slew(rigid, theta_T, vmax, imax, K=K, degree=3,
+        _RIGID_MIN_CACHE[key] = minimum_time_slew(rigid, theta_T, vmax, imax, K=K, degree=3, scheme="radau",
                                                   electrical="keep", zero_vibration=False).T
     return _RIGID_MIN_CACHE[key]
 
 
-def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int = 60, degree: int = 3,
-                      electrical: str = "auto", zero_vibration: bool = True, T_guess: float | None = None,
-                      solver: str = "ipopt") -> MinimumTime:
+def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None = None, degree: int = 3,
+                      scheme: str = "legendre", electrical: str = "auto", zero_vibration: bool = True,
+                      T_guess: float | None = None, solver: str = "ipopt") -> MinimumTime:
     """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
-    vibration energy at T forced to zero (weight 1e4 and a terminal bound on the modal states)."""
+    vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: the first coupled mode resolved
+    to 1e-2 rad of phase over the cycloidal shortest time (``intervals_for``; 60 for a rigid model). Verify the
+    result (``ocp.verify.verify``): em-Ke0.2, pi/4 at 24 V / 10 A: T = 1.75 s, 30 um residual re-simulated."""
     vmax, imax = _limits(scene, vmax, imax)
     if vmax is None and imax is None:
         raise InputError("a minimum-time slew needs vmax or imax")
     if T_guess is None:
         T_guess = _cycloidal_shortest(scene, theta_T, vmax, imax)
+    if K is None:
+        K = 60 if scene.model.rigid else intervals_for(coupled_frequencies(build_model(scene))[:1], T_guess,
+                                                        degree, scheme)
     opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
     model = build_model(opt_scene)
-    tr = transcribe(model, Options(K=K, degree=degree, scheme="radau", hold="linear", free_time=True))
+    tr = transcribe(model, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True))
     ref = _rigid_reference((model,), theta_T, T_guess, tr, vmax, imax)
     guess = tr.pack_guess(ref["xk"], ref["xc"], ref["u"], T_guess=1.0)
     w = {"vib": 1e4 if zero_vibration else 0.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}

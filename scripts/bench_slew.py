@@ -1,13 +1,15 @@
 """Benchmark of the optimal slews (issue: optimal slews): solve times, the hard cases, robustness, minimum time.
 
-    python scripts/bench_slew.py [--json docs/bench_slew.json] [--skip cases,robust,mintime]
+    python scripts/bench_slew.py [--json docs/bench_slew.json] [--skip cases,transcription,robust,mintime]
 
 (The solve-time comparison fatrop / Ipopt / rockit on one built NLP is ``scripts/bench_slew_rockit.py``.)
 
 1. Hard cases (the issue's targets): the optimal slew with its defaults (``ocp.slew.optimal_slew``), verified on
    the scene and on the high-fidelity scene, against the rigid cycloidal design and ZVD (``ocp.comparison``).
-2. Robust slew: em-Ke0.2 with one input for EI -10 %, nominal, +10 %, against ZVD at EI x {0.9 .. 1.1}.
-3. Minimum time: em-Ke0.2, pi/4 at 24 V / 10 A with zero residual vibration, verified.
+2. Transcription axis: em-Ke0.2 with 2 modes, Legendre/Radau x degree 3/5 x K 60/120/240 x fatrop/Ipopt:
+   solve time, iterations, the verified residual as a fraction of the rigid design's.
+3. Robust slew: em-Ke0.2 with one input for EI -10 %, nominal, +10 %, against ZVD at EI x {0.9 .. 1.1}.
+4. Minimum time: em-Ke0.2, pi/4 at 24 V / 10 A with zero residual vibration, verified.
 """
 
 from __future__ import annotations
@@ -53,6 +55,33 @@ def hard_cases() -> list[dict]:
     return rows
 
 
+def transcription_axis(Ks=(60, 120, 240), degrees=(3, 5)) -> list[dict]:
+    """em-Ke0.2 with 2 modes: scheme x degree x K x solver, each solved once without refinement; the solve time,
+    iterations and the re-simulated residual of the exported voltage (same scene) as a fraction of rigid."""
+    name, theta_T, T, vmax, imax = EM_CASE
+    scene = load_scene(name).with_model(modes=2)
+    rigid = verify(scene, baselines(scene, theta_T, T, vmax, imax)["rigid"].signal, T, theta_T)
+    rows = []
+    for scheme in ("legendre", "radau"):
+        for degree in degrees:
+            for K in Ks:
+                for solver in ("fatrop", "ipopt"):
+                    row = {"scheme": scheme, "degree": degree, "K": K, "solver": solver}
+                    try:
+                        res = optimal_slew(scene, theta_T, T, vmax, imax, K=K, degree=degree, scheme=scheme,
+                                           solver=solver, refine=False, verify_result=False,
+                                           fatrop_time_cap=None, raise_infeasible=False)
+                        v = verify(scene, res.signal, T, theta_T)
+                        row.update(solve_s=res.solve_time_s, iterations=res.iterations, status=res.status,
+                                   used=res.solver, fraction=v.metrics.residual_amplitude
+                                   / rigid.metrics.residual_amplitude)
+                    except Exception as exc:   # a failed solve is a result of this benchmark, not a crash
+                        row["error"] = str(exc)
+                    rows.append(row)
+                    print("  " + json.dumps(row, default=float), flush=True)
+    return rows
+
+
 def robust_band(fraction: float = 0.1) -> dict:
     name, theta_T, T, vmax, imax = EM_CASE
     scene = load_scene(name)
@@ -88,13 +117,16 @@ def minimum_time() -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--skip", default="", help="comma-separated parts to skip: cases, robust, mintime")
+    ap.add_argument("--skip", default="", help="comma-separated parts to skip: cases, transcription, robust, mintime")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     out = {"date": time.strftime("%Y-%m-%d")}
     if "cases" not in skip:
         print("hard cases")
         out["cases"] = hard_cases()
+    if "transcription" not in skip:
+        print("transcription axis (em-Ke0.2, 2 modes)")
+        out["transcription"] = transcription_axis()
     if "robust" not in skip:
         out["robust"] = robust_band()
         print("robust: " + json.dumps(out["robust"]))

@@ -81,3 +81,22 @@ def test_robust_worst_case_below_nominal_slews():
     worst_nom = max(_residual(s, nominal.signal, T, theta_T) for s in band)
     worst_rob = max(_residual(s, robust.signal, T, theta_T) for s in band)
     assert worst_rob < worst_nom
+
+
+@pytest.mark.slow
+def test_minimum_time_slew_is_shorter_than_the_cycloid_and_verified_quiet():
+    """Free final time with the vibration energy at T driven to zero: shorter than the cycloidal profile's
+    shortest feasible time, and re-simulated it leaves less residual than the rigid design at that longer time
+    (one mode, algebraic current: the small case of the bench's em-Ke0.2 run)."""
+    from ocp.inverse import shortest_feasible_time
+    from ocp.slew import minimum_time_slew
+    scene = load_scene("em-Ke0.2").with_model(modes=1, inductance=False)
+    theta_T = math.pi / 4
+    t_cyc = shortest_feasible_time(scene, "cycloidal", theta_T, 24.0, 10.0)
+    mt = minimum_time_slew(scene, theta_T, 24.0, 10.0)
+    assert mt.T < t_cyc
+    v = verify(scene, mt.signal, mt.T, theta_T)
+    assert v.peak_current <= 10.0 * 1.01 and v.peak_voltage <= 24.0 * (1 + 1e-9)
+    assert abs(v.metrics.angle_error_T) < 1e-3
+    rigid = baselines(scene, theta_T, t_cyc, 24.0, 10.0)["rigid"]
+    assert v.metrics.residual_amplitude < _residual(scene, rigid.signal, t_cyc, theta_T)
