@@ -163,7 +163,7 @@ def optimisation_scene(scene: Scene, T: float, K: int, electrical: str = "auto")
 
 # ---- warm start and scales ------------------------------------------------------------------------------
 
-def _rigid_reference(models, theta_T: float, T: float, tr, vmax, imax):
+def rigid_reference(models, theta_T: float, T: float, tr, vmax, imax):
     """Simulate the rigid cycloidal design (on the first sample's scene) on every sample model at the knot
     and collocation times; derive scales and the scaled initial guess."""
     scene = models[0].scene
@@ -298,7 +298,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
         tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold=hold,
                                         worst_case=worst_case and len(models) > 1,
                                         state_bounds=theta_dot_max is not None or tip_max is not None))
-        ref = _rigid_reference(models, theta_T, T, tr, vmax, imax)
+        ref = rigid_reference(models, theta_T, T, tr, vmax, imax)
         guess = (tr.pack_guess(ref["xk"], ref["xc"], ref["u"]) if prev is None
                  else _guess_from_solution(tr, prev, ref["xscale"], ref["u_scale"], T))
         try:
@@ -429,7 +429,7 @@ def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None
     opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
     model = build_model(opt_scene)
     tr = transcribe(model, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True))
-    ref = _rigid_reference((model,), theta_T, T_guess, tr, vmax, imax)
+    ref = rigid_reference((model,), theta_T, T_guess, tr, vmax, imax)
     guess = tr.pack_guess(ref["xk"], ref["xc"], ref["u"], T_guess=1.0)
     w = {"vib": 1e4 if zero_vibration else 0.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
     sol = tr.solve(T=T_guess, theta_T=theta_T, ps=[model.p], xscale=ref["xscale"], u_scale=ref["u_scale"],
