@@ -11,8 +11,15 @@ A scene file has these tables (SI units, angles in degrees only where the key sa
     [drive]   kind = "angle" | "torque" | "voltage"
     [model]   modes (1..8), shortening = "none" | "quartic" | "exact", coupling (true), inductance (true),
               rigid (false: true keeps only the hub angle), linearized (false: true with shortening = "none"
-              is the constant-mass LIN0 model), damping (0: modal damping ratio of every mode)
+              is the constant-mass LIN0 model), damping (0: modal damping ratio of every mode),
+              fidelity = "fixed" (default) | "auto", tolerance (only with "auto"; default 0.01)
     [limits]  vmax [V], imax [A]                                        (optional drive limits)
+
+``fidelity = "auto"`` leaves modes, the level (shortening, linearized) and inductance to
+``model.fidelity.resolve_fidelity``, which picks the cheapest ones whose estimated relative tip-deflection error
+for a given input is within ``tolerance`` (1e-4 .. 0.5); an auto scene must be resolved for its input before it
+is simulated (``simulate`` refuses it), it cannot set rigid or linearized itself, and its written modes,
+shortening and inductance are placeholders.
 
 Every key not listed is an error. ``load_scene`` accepts a preset name (see ``preset_names``) or a path.
 
@@ -47,6 +54,9 @@ from .errors import SceneError
 
 DRIVE_KINDS = ("angle", "torque", "voltage")
 SHORTENING_KINDS = ("none", "quartic", "exact")
+FIDELITY_KINDS = ("fixed", "auto")
+DEFAULT_TOLERANCE = 0.01          # relative tip-deflection error of fidelity = "auto" without a tolerance
+TOLERANCE_RANGE = (1e-4, 0.5)     # below 1e-4 the 8-mode reference itself is not converged (BENCHMARKS.md)
 MAX_MODES = 8
 
 
@@ -139,7 +149,11 @@ class Drive:
 
 @dataclass(frozen=True)
 class Fidelity:
-    """Model fidelity (spec §4): number of assumed modes, shortening level, coupling, motor inductance."""
+    """Model fidelity (spec §4): number of assumed modes, shortening level, coupling, motor inductance.
+
+    ``fidelity = "auto"`` marks modes, shortening (with linearized) and inductance as to be chosen for the input
+    within ``tolerance`` (relative tip-deflection error; None: DEFAULT_TOLERANCE) by ``model.fidelity``.
+    """
 
     modes: int = 3
     shortening: str = "quartic"
@@ -148,6 +162,13 @@ class Fidelity:
     rigid: bool = False
     linearized: bool = False
     damping: float = 0.0
+    fidelity: str = "fixed"
+    tolerance: float | None = None
+
+    @property
+    def auto(self) -> bool:
+        """True when modes, the level and inductance are still to be chosen (fidelity = "auto")."""
+        return self.fidelity == "auto"
 
     @property
     def level(self) -> str:
@@ -292,11 +313,28 @@ def validate(scene: Scene) -> None:
         raise SceneError("model.damping", damping, "modal damping ratio must be < 1")
     if fi.rigid and scene.drive.kind == "angle":
         raise SceneError("model.rigid", True, "a rigid arm under a prescribed hub angle has no dynamics")
-    if scene.drive.kind == "voltage" and fi.inductance and mo.L_a == 0:
+    _validate_auto(fi)
+    if scene.drive.kind == "voltage" and fi.inductance and mo.L_a == 0 and not fi.auto:
         raise SceneError("motor.L_a", 0.0, "is 0: set model.inductance = false for an algebraic current")
     for name in ("vmax", "imax"):
         if getattr(li, name) is not None:
             _check_number(f"limits.{name}", getattr(li, name), positive=True)
+
+
+def _validate_auto(fi: Fidelity) -> None:
+    """The fidelity keys: "fixed" or "auto"; a tolerance only with "auto", within TOLERANCE_RANGE."""
+    if fi.fidelity not in FIDELITY_KINDS:
+        raise SceneError("model.fidelity", fi.fidelity, f"must be one of {', '.join(FIDELITY_KINDS)}")
+    if fi.tolerance is not None:
+        if not fi.auto:
+            raise SceneError("model.tolerance", fi.tolerance, 'is only used with fidelity = "auto"')
+        tol = _check_number("model.tolerance", fi.tolerance, positive=True)
+        lo, hi = TOLERANCE_RANGE
+        if not lo <= tol <= hi:
+            raise SceneError("model.tolerance", tol, f"relative tip-deflection error must lie in [{lo:g}, {hi:g}]")
+    if fi.auto and (fi.rigid or fi.linearized):
+        raise SceneError("model.fidelity", "auto", "chooses a flexible model: it cannot be combined with "
+                         + ("rigid" if fi.rigid else "linearized") + " = true")
 
 
 def _parse_value(name: str, cls: type, key: str, value: Any) -> Any:
@@ -363,6 +401,8 @@ def scene_to_dict(scene: Scene) -> dict:
         values = dataclasses.asdict(getattr(scene, table))
         if table == "root" and math.isinf(values["K_e"]):
             values["K_e"] = "inf"
+        if table == "model" and values["fidelity"] == "fixed":
+            del values["fidelity"]                  # the default, left out (files and study fingerprints)
         out[table] = {k: v for k, v in values.items() if v is not None}
     return out
 

@@ -5,6 +5,17 @@ to the next (``hold="zoh"``), and held at its last value after the last sample. 
 jump. The integrator is restarted at every jump (and at the end of the signal, where it kinks), never stepping
 over a discontinuity. Between restarts a linear signal is evaluated inside the right-hand side by a lookup on
 its samples, so CVODES keeps its step size across the (small) kinks of a finely sampled smooth signal.
+
+Validity. A successful integration is not a meaningful result when the arm's slope v_s leaves the range its
+model level describes (spec §4): LIN and LIN0 drop the shortening and NL4 truncates it (and the curvature) to a
+quartic series, which is off by more than ~1 % once v_s^2 > 0.1 (|v_s| > 0.32, 18 deg); NLX is exact in the
+slope, but its curvature v_ss^2/(1 - v_s^2) is amplified more than 10x once v_s^2 > 0.9 (72 deg), where the
+assumed-modes result is an artefact (its 1/(1 - v_s^2) barrier keeps v_s^2 from ever reaching 1). Every
+Trajectory carries a :class:`Validity` (the level's limit, the largest v_s^2 reached and when, a message saying
+what to do); ``valid`` is False and ``warnings`` says why when the limit was exceeded. ``success`` stays about
+the integration. ``stop_when_invalid=True`` ends the run at the first check past the limit instead (50 checks
+over the horizon: the integrator restarts at each), for inputs that drive a model far outside its validity,
+where the stiffening arm makes the integrator crawl.
 """
 
 from __future__ import annotations
@@ -12,6 +23,7 @@ from __future__ import annotations
 import csv
 import functools
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,13 +33,31 @@ import numpy as np
 
 from .compiled import compiled as compile_function
 from .dynamics import Model, build_model
-from .errors import InputError, SimulationFailed
+from .errors import InputError, SceneError, SimulationFailed
 from .scene import Scene
 
 DRIVE_COLUMNS = {"voltage": ("voltage",), "torque": ("torque",), "angle": ("theta", "theta_dot", "theta_ddot")}
 HOLDS = ("linear", "zoh")
-METHODS = ("cvodes", "adams", "idas")
-"""Integrators: CVODES with BDF (stiff; default), CVODES with Adams–Moulton (non-stiff, high order), IDAS (BDF)."""
+METHODS = ("cvodes", "adams", "idas", "rk", "collocation")
+"""Integrators: CVODES with BDF (stiff; default), CVODES with Adams–Moulton (non-stiff, high order), IDAS (BDF),
+and CasADi's fixed-step explicit Runge–Kutta 4 ("rk") and Radau collocation ("collocation", degree 3), whose
+step is ``max_step`` (they ignore rtol and atol)."""
+FIXED_STEP = ("rk", "collocation")
+
+VALIDITY_LIMITS = {"LIN0": 0.1, "LIN": 0.1, "NL4": 0.1, "NLX": 0.9}
+"""Largest max over the arm of v_s^2 [-] at which each flexible level's result is meaningful (module docstring)."""
+_LINEAR_ADVICE = 'the linear model ignores the shortening, off by > ~1 % there: use shortening = "exact" (NLX)'
+VALIDITY_ADVICE = {
+    "LIN0": _LINEAR_ADVICE,
+    "LIN": _LINEAR_ADVICE,
+    "NL4": 'NL4\'s quartic series of the shortening and curvature is off by > ~1 % there: use shortening = "exact"'
+           ' (NLX)',
+    "NLX": "slopes near 90 deg: the curvature 1/(1 - v_s^2) is amplified > 10x and the result is an artefact of "
+           "the mode expansion (no level of this model is valid there): slow the input down (a longer slew or a "
+           "smaller angle) or stiffen the arm or its root",
+}
+VALIDITY_CHECKS = 50
+"""Number of validity checks over the horizon with ``stop_when_invalid`` (the integrator restarts at each)."""
 
 
 @dataclass(frozen=True)
@@ -114,8 +144,62 @@ def _write_csv(path, header, data) -> None:
 
 
 @dataclass(frozen=True)
+class Validity:
+    """Whether a run stayed where its model level is meaningful, judged by the arm's slope v_s [-].
+
+    level: RIGID, LIN0, LIN, NL4 or NLX; limit_slope_sq: the level's limit on v_s^2 (``VALIDITY_LIMITS``; None
+    for RIGID, which has no slope); max_slope_sq: the largest v_s^2 over the arm's quadrature nodes and the
+    output times; t_max [s]: when it was reached; t_exceeded [s]: the first output time past the limit (None if
+    never). ``valid`` is True when the limit was never exceeded; ``message`` says so in one line, with what to
+    do when it was.
+    """
+
+    level: str
+    limit_slope_sq: float | None
+    max_slope_sq: float
+    t_max: float | None
+    t_exceeded: float | None
+
+    @classmethod
+    def of(cls, level: str, t: np.ndarray, slope_sq: np.ndarray | None) -> "Validity":
+        """The validity of a run at ``level`` from v_s^2 (max over the arm, shape (n,)) at the times t [s] (n,);
+        ``slope_sq`` None (a rigid model) or empty gives a valid run with no slope."""
+        limit = VALIDITY_LIMITS.get(level)
+        if slope_sq is None or slope_sq.size == 0 or limit is None:
+            return cls(level, limit, 0.0, None, None)
+        k = int(np.nanargmax(slope_sq)) if np.any(np.isfinite(slope_sq)) else 0
+        over = np.flatnonzero(~(slope_sq <= limit))          # NaN counts as outside
+        return cls(level, limit, float(slope_sq[k]), float(t[k]), float(t[over[0]]) if over.size else None)
+
+    @property
+    def valid(self) -> bool:
+        return self.t_exceeded is None
+
+    @property
+    def message(self) -> str:
+        if self.limit_slope_sq is None:
+            return f"{self.level}: no slope to check"
+        s = math.sqrt(self.max_slope_sq) if self.max_slope_sq >= 0 else math.nan
+        slope = (f"max |v_s| = {s:.3g} ({math.degrees(math.asin(min(s, 1.0))):.3g} deg, v_s^2 = "
+                 f"{self.max_slope_sq:.3g}) at t = {self.t_max:.4g} s")
+        if self.valid:
+            return f"within {self.level} validity: {slope} (limit v_s^2 <= {self.limit_slope_sq:g})"
+        return (f"outside {self.level} validity: {slope}, past the limit v_s^2 <= {self.limit_slope_sq:g} from "
+                f"t = {self.t_exceeded:.4g} s; {VALIDITY_ADVICE[self.level]}")
+
+    def to_dict(self) -> dict:
+        return {"valid": self.valid, "level": self.level, "limit_slope_sq": self.limit_slope_sq,
+                "max_slope_sq": self.max_slope_sq, "t_max": self.t_max, "t_exceeded": self.t_exceeded,
+                "message": self.message}
+
+
+@dataclass(frozen=True)
 class Trajectory:
-    """A simulation result: times t [s] (n,), states x (n, nx), outputs y (n, ny), the drive u (n, nu)."""
+    """A simulation result: times t [s] (n,), states x (n, nx), outputs y (n, ny), the drive u (n, nu).
+
+    ``success`` and ``message`` say whether the integration reached the end; ``validity`` whether the result is
+    meaningful for the model level (None only for a trajectory built by hand), see ``valid`` and ``warnings``.
+    """
 
     t: np.ndarray
     x: np.ndarray
@@ -127,6 +211,23 @@ class Trajectory:
     success: bool
     message: str
     stats: dict = field(default_factory=dict)
+    validity: Validity | None = None
+
+    @property
+    def valid(self) -> bool:
+        """False when the run left its model level's validity (see ``validity``)."""
+        return self.validity is None or self.validity.valid
+
+    @property
+    def warnings(self) -> list[str]:
+        """One line per problem of a run that integrated: empty, or the validity message."""
+        return [] if self.valid else [self.validity.message]
+
+    def to_dict(self) -> dict:
+        """Scalars for a summary.json: success, message, valid, warnings, validity (a dict), t_end [s], the stats."""
+        return {"success": self.success, "message": self.message, "valid": self.valid, "warnings": self.warnings,
+                "validity": None if self.validity is None else self.validity.to_dict(),
+                "t_end": float(self.t[-1]), **self.stats}
 
     def __getitem__(self, name: str) -> np.ndarray:
         """A signal by name: a state, an output or an input (shape (n,))."""
@@ -158,11 +259,14 @@ def _integrator(ode: ca.Function, nu: int, grid: tuple[float, ...], method: str,
     nx = ode.size1_in(0)
     np_ = ode.size1_in(2)
     x, t, p = ca.MX.sym("x", nx), ca.MX.sym("t"), ca.MX.sym("p", np_)
-    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 200000}
+    if method in FIXED_STEP:
+        opts = {"number_of_finite_elements": _fixed_steps(grid, max_step)}
+    else:
+        opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 200000}
+        if max_step > 0:
+            opts["max_step_size"] = max_step
     if method == "adams":
         method, opts["linear_multistep_method"] = "cvodes", "adams"
-    if max_step > 0:
-        opts["max_step_size"] = max_step
     if lookup_n > 0:
         tk, vk = ca.MX.sym("tk", lookup_n), ca.MX.sym("vk", lookup_n, nu)
         lookup = ca.interpolant("drive", "linear", [lookup_n], nu)   # parametric grid and values
@@ -174,19 +278,35 @@ def _integrator(ode: ca.Function, nu: int, grid: tuple[float, ...], method: str,
     return ca.integrator("sim", method, dae, grid[0], list(grid[1:]), opts)
 
 
+def _fixed_steps(grid: tuple[float, ...], step: float) -> int:
+    """Number of fixed steps of at most ``step`` [s] over a grid (at least one per output interval)."""
+    return max(len(grid) - 1, math.ceil((grid[-1] - grid[0]) / step - 1e-9))
+
+
 def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *, t_out=None,
              x0=None, p=None, rtol: float = 1e-8, atol: float = 1e-10, method: str = "cvodes",
-             max_step: float = 0.0, compiled: bool = False, raise_on_failure: bool = False) -> Trajectory:
+             max_step: float = 0.0, compiled: bool = False, raise_on_failure: bool = False,
+             stop_when_invalid: bool = False) -> Trajectory:
     """Integrate the scene's dynamics under ``signal`` from t = 0 to ``t_end`` [s].
 
     t_out: output times (default 1 ms grid); x0: initial state (default rest at theta = 0);
-    p: parameter vector (default the scene's); compiled: evaluate the right-hand side as compiled C code
-    (model.compiled; the first use per model structure compiles for seconds, then it is cached). Returns a Trajectory; on integrator failure ``success`` is False
-    and the message says why (or SimulationFailed is raised with ``raise_on_failure``).
+    p: parameter vector (default the scene's); method: one of METHODS; max_step: largest step [s] (0: none; the
+    step of the fixed-step methods, required there); compiled: evaluate the right-hand side as compiled C code
+    (model.compiled; the first use per model structure compiles for seconds, then it is cached).
+    Returns a Trajectory; on integrator failure ``success`` is False and the message says why (or
+    SimulationFailed is raised with ``raise_on_failure``). The result's ``validity`` says whether the slopes
+    stayed within the model level's validity (module docstring); with ``stop_when_invalid`` a run that leaves it
+    stops there, with ``success`` False and the partial trajectory.
     """
-    model = scene_or_model if isinstance(scene_or_model, Model) else build_model(scene_or_model)
+    scene = scene_or_model.scene if isinstance(scene_or_model, Model) else scene_or_model
+    if scene.model.auto:
+        raise SceneError("model.fidelity", "auto", "must be resolved for the input before simulating: "
+                         "model.fidelity.resolve_fidelity(scene, signal, t_end)")
+    model = scene_or_model if isinstance(scene_or_model, Model) else build_model(scene)
     if method not in METHODS:
         raise InputError(f"method must be one of {METHODS}, got {method!r}")
+    if method in FIXED_STEP and not max_step > 0:
+        raise InputError(f"method {method!r} is fixed-step: give its step as max_step > 0 [s]")
     if not (np.isfinite(t_end) and t_end > 0):
         raise InputError(f"t_end must be a positive finite time, got {t_end!r}")
     if signal.values.shape[1] != model.nu:
@@ -196,7 +316,11 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     x = model.rest_state() if x0 is None else np.asarray(x0, dtype=float).copy()
     p = model.p if p is None else np.asarray(p, dtype=float)
     ode = compile_function(model.ode) if compiled else model.ode
+    level = model.scene.model.level
+    checked = stop_when_invalid and "max_slope_sq" in model.output_names and level in VALIDITY_LIMITS
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
+    if checked:
+        cuts = np.union1d(cuts, np.linspace(0.0, t_end, VALIDITY_CHECKS + 1)[1:-1])
     bounds = np.r_[0.0, cuts, t_end]
     xs, ts, start = [x[None, :]], [np.array([0.0])], time.perf_counter()
     success, message, n_steps = True, "ok", 0
@@ -218,28 +342,44 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
             success, message = False, f"integrator failed in [{a:g}, {b:g}] s: {_first_line(exc)}"
             break
         xf = np.array(res["xf"]).T
-        n_steps += int(F.stats().get("nsteps", 0) or 0)
+        n_steps += _fixed_steps(tuple(grid), max_step) if method in FIXED_STEP else int(F.stats().get("nsteps", 0))
         if not np.all(np.isfinite(xf)):
             success, message = False, f"non-finite state in [{a:g}, {b:g}] s"
             break
         xs.append(xf)
         ts.append(grid[1:])
         x = xf[-1]
+        if checked and not _slope_sq(model, xf, signal(grid[1:]), p).max() <= VALIDITY_LIMITS[level]:
+            success, message = False, f"stopped at t = {b:.4g} s: outside {level} validity (stop_when_invalid)"
+            break
     t_all, x_all = np.concatenate(ts), np.vstack(xs)
     keep = np.isin(t_all, t_out)
     t_all, x_all = t_all[keep], x_all[keep]
     u_all = signal(t_all)
-    y_all = np.array(model.output.map(t_all.size)(x_all.T, u_all.T, p)).T
-    if success and "max_slope_sq" in model.output_names and model.scene.model.level == "NLX":
-        if np.max(y_all[:, model.output_index("max_slope_sq")]) >= 1:
-            success, message = False, "slope reached 90 deg: outside the exact model's validity"
+    y_all = _outputs(model, x_all, u_all, p)
+    slope_sq = y_all[:, model.output_index("max_slope_sq")] if "max_slope_sq" in model.output_names else None
     stats = {"wall_time_s": time.perf_counter() - start, "segments": len(bounds) - 1, "nsteps": n_steps,
              "method": method, "rtol": rtol, "atol": atol}
     traj = Trajectory(t_all, x_all, y_all, u_all, model.state_names, model.output_names, model.input_names,
-                      success, message, stats)
+                      success, message, stats, Validity.of(level, t_all, slope_sq))
     if raise_on_failure and not success:
         raise SimulationFailed(message)
     return traj
+
+
+def _outputs(model: Model, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The model's outputs (n, ny) at states x (n, nx) and inputs u (n, nu)."""
+    return np.array(_mapped(model.output, x.shape[0])(x.T, u.T, p)).T
+
+
+@functools.lru_cache(maxsize=64)
+def _mapped(fn: ca.Function, n: int) -> ca.Function:
+    return fn.map(n)
+
+
+def _slope_sq(model: Model, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """max over the arm of v_s^2 (n,) at states x (n, nx) and inputs u (n, nu)."""
+    return _outputs(model, x, u, p)[:, model.output_index("max_slope_sq")]
 
 
 def _segment_samples(signal: DriveSignal, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:

@@ -9,13 +9,13 @@ it on the flexible model (``model.simulate``) and checks, where it applies:
   integral of V i dt = integral of (R_a i^2 + B theta_dot^2) dt + 1/2 L_a i^2 + E;
 * the final rest angle identity of spec §9 (voltage drives: theta_rest = theta_T exactly for the inverse-dynamics
   voltage, whatever the flexibility), or H = 0 after the slew for a torque drive with B = 0 (§9 property 3);
-* the model's validity, stated by the case's ``validity`` ("within ... validity" or "large slopes ..." /
-  "slopes near 90 deg ..."): NL4's quartic series of the shortening and curvature is off by more than ~1 % once
-  v_s^2 > 0.1 (|v_s| > 0.32); NLX is exact in the slope but its curvature v_ss^2/(1 - v_s^2) diverges as the
-  slope turns vertical, so the assumed-modes expansion of v(s) stops being meaningful well before v_s^2 = 1: we
-  call v_s^2 > 0.9 (slope > 72 deg, curvature amplified 10x) outside its validity. ``simulate`` itself only
-  flags NLX at v_s^2 >= 1, which the diverging curvature energy keeps it from ever reaching (see
-  ``test_simulate_flags_nlx_slopes_near_90_degrees``, an expected failure).
+* the model's validity, as ``simulate`` reports it (``Trajectory.validity``, ``model.simulate.VALIDITY_LIMITS``):
+  "within <level> validity ..." or "outside <level> validity ...; <what to do>". NL4's quartic series of the
+  shortening and curvature (and LIN's neglect of the shortening) is off by more than ~1 % once v_s^2 > 0.1
+  (|v_s| > 0.32); NLX is exact in the slope but its curvature v_ss^2/(1 - v_s^2) diverges as the slope turns
+  vertical, so the assumed-modes expansion of v(s) stops being meaningful well before v_s^2 = 1: v_s^2 > 0.9
+  (slope > 72 deg, curvature amplified 10x) is outside its validity. The 1/(1 - v_s^2) barrier keeps the slope
+  below 90 deg, so only this limit can flag it (``test_simulate_flags_nlx_slopes_near_90_degrees``).
 
 ``run_case(name)`` returns a :class:`HardCaseResult` (used by ``scripts/bench_hard_cases.py`` for the table in
 BENCHMARKS.md). The integrator of each case (``CASES[name].method``) is the faster of CVODES-BDF and CVODES-Adams
@@ -35,13 +35,11 @@ import pytest
 
 from model.dynamics import build_model
 from model.scene import Scene, load_scene
-from model.simulate import Trajectory
+from model.simulate import VALIDITY_LIMITS, Trajectory, simulate
 from ocp.inverse import rigid_design, shortest_feasible_time
 from ocp.profiles import make_profile
 from ocp.verify import Verification, verify
 
-NL4_SLOPE_SQ_LIMIT = 0.1   # v_s^2 above which NL4's quartic series is off by > ~1 % (curvature v_s^4 term)
-NLX_SLOPE_SQ_LIMIT = 0.9   # v_s^2 above which NLX's curvature is amplified > 10x: slopes near 90 deg
 THETA_45 = math.pi / 4
 
 
@@ -118,33 +116,13 @@ def electrical_balance(traj: Trajectory, scene: Scene) -> float | None:
     return float(np.max(np.abs(supplied - lost - stored)) / max(float(_integral(t, np.abs(V * i))[-1]), 1e-300))
 
 
-def validity_statement(traj: Trajectory, level: str) -> tuple[str, float]:
-    """("within validity ..." | "large slopes ..." | "outside validity ...", max v_s^2) for a flexible model."""
-    if "max_slope_sq" not in traj.output_names or level == "RIGID":
-        return "rigid: no slopes", 0.0
-    s2 = float(np.max(traj["max_slope_sq"]))
-    slope = f"max |v_s| = {math.sqrt(s2):.3g} ({math.degrees(math.asin(min(math.sqrt(s2), 1.0))):.3g} deg)"
-    if level == "NLX":
-        if s2 > NLX_SLOPE_SQ_LIMIT:
-            return (f"slopes near 90 deg: {slope}; outside NLX validity (v_s^2 > {NLX_SLOPE_SQ_LIMIT:g}: the "
-                    "curvature 1/(1 - v_s^2) blows up, results are artefacts of the mode expansion)"), s2
-        return f"within NLX validity: {slope}", s2
-    if level == "NL4" and s2 > NL4_SLOPE_SQ_LIMIT:
-        return (f"large slopes: {slope}; NL4's quartic series is off by > 1 % above |v_s| = "
-                f"{math.sqrt(NL4_SLOPE_SQ_LIMIT):.2f}: use shortening = \"exact\" (NLX)"), s2
-    if level in ("LIN", "LIN0") and s2 > NL4_SLOPE_SQ_LIMIT:
-        return f"large slopes: {slope}; the linear model ignores shortening and is invalid there", s2
-    return f"within {level} validity: {slope}", s2
-
-
 def evaluate(name: str, scene: Scene, ver: Verification, wall: float, method: str, theta_T: float,
              rest_tol: float = 1e-6, energy_tol: float = 1e-5) -> HardCaseResult:
     """The standard checks of a verified slew (see the module docstring)."""
     traj = ver.trajectory
-    validity, s2 = validity_statement(traj, scene.model.level)
     res = HardCaseResult(name, method, traj.success, traj.message, int(traj.stats.get("nsteps", 0)), wall,
-                         scene.model.level, validity=validity)
-    res.extra["max_slope_sq"] = s2
+                         scene.model.level, validity=traj.validity.message)
+    res.extra["max_slope_sq"] = traj.validity.max_slope_sq
     res.checks.append(Check("non-finite values (0 = none)", 0.0 if _finite(traj) else 1.0, 0.0))
     res.checks.append(Check("power balance (rel. to max E)", power_balance(traj, scene), energy_tol))
     el = electrical_balance(traj, scene)
@@ -362,27 +340,43 @@ def test_hard_case(name):
         # NLX: large but valid slopes, and simulate() reports success only because max v_s^2 < 1
         assert 0.3 < res.extra["max_slope_sq"] < 1.0 and res.validity.startswith("within NLX validity")
         # NL4 on the same input: the result says the slopes are too large for the quartic series
-        assert res.extra["nl4_max_slope_sq"] > NL4_SLOPE_SQ_LIMIT
-        assert res.extra["nl4_validity"].startswith("large slopes")
+        assert res.extra["nl4_max_slope_sq"] > VALIDITY_LIMITS["NL4"]
+        assert res.extra["nl4_validity"].startswith("outside NL4 validity")
         assert res.extra["nl4_minus_nlx_tip"] > 0.01
     elif name == "near_hinged_root":
         assert res.extra["P1"] == pytest.approx((3e-3) ** 0.25, rel=0.05)   # P_1^4 ~ 3 K_e for a soft root
         assert res.validity.startswith("within"), res.validity
-        assert res.extra["fast_nl4_validity"].startswith("large slopes")      # the fast slew is flagged
+        assert res.extra["fast_nl4_validity"].startswith("outside NL4 validity")   # the fast slew is flagged
         assert res.extra["fast_nl4_peak_tip"] > 1.0                            # (> l: impossible)
-        assert res.extra["fast_nlx_validity"].startswith("slopes near 90 deg")
+        assert res.extra["fast_nlx_validity"].startswith("outside NLX validity")
     else:
         assert res.validity.startswith("within"), res.validity
 
 
-@pytest.mark.xfail(strict=True, reason="simulate() flags NLX only at v_s^2 >= 1, which the diverging curvature "
-                                       "energy never lets the arm reach: slopes of 89 deg pass as success")
 def test_simulate_flags_nlx_slopes_near_90_degrees():
     """The 3 m arm (NLX, 1 mode) under a prescribed hub angle of 3 rad in 0.5 s: the slope reaches 89 deg
-    (v_s^2 = 0.9997). Our validity statement says so; simulate() reports success "ok"."""
+    (v_s^2 = 0.9997). The integration succeeds; simulate() says the result is outside NLX's validity."""
     scene = load_scene("jsv-3m").replace("drive.kind", "angle").with_model(shortening="exact", modes=1)
     design = rigid_design(scene, make_profile("cycloidal", 3.0, 0.5))
     traj = verify(scene, design.signal, 0.5, 3.0, t_end=1.0, method="cvodes").trajectory
-    statement, s2 = validity_statement(traj, "NLX")
-    assert s2 > 0.999 and statement.startswith("slopes near 90 deg")
-    assert not traj.success and "validity" in traj.message
+    assert traj.success and traj.message == "ok"
+    assert traj.validity.max_slope_sq > 0.999 and traj.validity.limit_slope_sq == VALIDITY_LIMITS["NLX"]
+    assert not traj.valid and 0 < traj.validity.t_exceeded <= traj.validity.t_max <= 1.0
+    assert len(traj.warnings) == 1 and traj.warnings[0].startswith("outside NLX validity")
+    assert "90 deg" in traj.warnings[0] and traj.to_dict()["valid"] is False
+
+
+@pytest.mark.slow
+def test_heavy_payload_far_outside_validity_stops_early():
+    """A tip mass of 1000 arm masses slewed 45 deg in 4 s: NL4's slopes pass its validity after 0.13 s and the
+    stiffening arm makes the integrator crawl (206 s to its failure at default settings). With
+    ``stop_when_invalid`` the run ends at the first check past the limit (t = 0.16 s), flagged and explained."""
+    base = load_scene(EM)
+    scene = base.replace("payload.mass", 1000 * base.arm.mass)
+    design = rigid_design(scene, make_profile("cycloidal", THETA_45, 4.0))
+    start = time.perf_counter()
+    traj = simulate(scene, design.signal, 8.0, method="adams", stop_when_invalid=True)
+    assert time.perf_counter() - start < 60.0
+    assert not traj.success and traj.message.startswith("stopped at t = 0.16 s: outside NL4 validity")
+    assert not traj.valid and traj.validity.t_exceeded == pytest.approx(0.132, abs=0.01)
+    assert 'use shortening = "exact"' in traj.warnings[0]

@@ -14,7 +14,9 @@ import pytest
 from model.dynamics import build_model
 from model.errors import InputError, SimulationFailed
 from model.scene import load_scene, scene_to_toml
-from model.simulate import DriveSignal, simulate
+from model.simulate import VALIDITY_LIMITS, DriveSignal, simulate
+from ocp.inverse import rigid_design
+from ocp.profiles import make_profile
 
 TRAJ_COLUMNS = ["t", "theta", "theta_dot", "tip_deflection", "tip_shortening", "current", "voltage", "torque",
                 "energy"]
@@ -154,6 +156,23 @@ def test_holds_give_the_exact_rigid_motion(hold, method):
     assert np.max(np.abs(other - exact)) > 1e-3 * scale              # the two holds are really different
 
 
+@pytest.mark.parametrize("method", ["rk", "collocation"])
+def test_fixed_step_methods_give_the_exact_rigid_motion(method):
+    """RK4 and 3-stage Radau collocation integrate a piecewise-cubic theta exactly when their steps meet the
+    signal's knots (step 5 ms, knots on a 25 ms output grid); without a step they are refused."""
+    scene = rigid_torque_scene()
+    knots = np.array([0.0, 0.3, 0.7, 1.0, 1.6])
+    torque = np.array([2.0, -1.0, 0.5, 3.0, 0.0])
+    sig = DriveSignal(knots, torque, names=("torque",))
+    t_out = np.linspace(0.0, 2.0, 81)
+    tr = simulate(scene, sig, 2.0, t_out=t_out, method=method, max_step=0.005)
+    exact = _rigid_exact(t_out, knots, torque / scene.inertia_total, "linear")
+    assert tr.success and tr.stats["nsteps"] == 400
+    np.testing.assert_allclose(tr["theta"], exact, rtol=0, atol=1e-10 * np.max(np.abs(exact)))
+    with pytest.raises(InputError, match="max_step"):
+        simulate(scene, sig, 2.0, method=method)
+
+
 def test_repeated_time_is_a_jump_equal_to_a_zoh_step():
     """A linear signal with a repeated sample time jumps there: [1 on [0, 0.5), -1 after] as a linear signal
     with the jump equals the two-level ZOH signal; both give the exact piecewise quadratic θ."""
@@ -224,6 +243,49 @@ def test_integrator_failure_is_reported():
         with pytest.raises(SimulationFailed):
             simulate(scene, sig, 100.0, x0=x0, t_out=np.linspace(0, 100, 11), rtol=1e-6, atol=1e-8,
                      raise_on_failure=True)
+
+
+# ----------------------------------------------------------------------------- validity
+
+def near_hinged_slew():
+    """The near-hinged root (K_e = 1e-3, first hub-locked period 15 s) slewed 45 deg in 4 s: the arm is left
+    behind and swings about its root, the slope grows far past NL4's validity (|v_s| > 2 by 8 s)."""
+    scene = load_scene("em-Ke0.2").replace("root.K_e", 1e-3)
+    return scene, rigid_design(scene, make_profile("cycloidal", np.pi / 4, 4.0)).signal
+
+
+def test_run_outside_validity_integrates_but_is_flagged():
+    scene, signal = near_hinged_slew()
+    tr = simulate(scene, signal, 1.0, method="adams")
+    v = tr.validity
+    assert tr.success and tr.message == "ok"                         # the integration itself is fine
+    assert not tr.valid and v.level == "NL4" and v.limit_slope_sq == VALIDITY_LIMITS["NL4"] == 0.1
+    assert v.max_slope_sq > 0.1 and 0.2 < v.t_exceeded < v.t_max <= 1.0
+    assert len(tr.warnings) == 1 and tr.warnings[0].startswith("outside NL4 validity")
+    assert 'use shortening = "exact"' in tr.warnings[0]
+    summary = tr.to_dict()
+    assert summary["valid"] is False and summary["success"] is True and summary["warnings"] == tr.warnings
+    assert summary["validity"]["t_exceeded"] == v.t_exceeded
+    json.dumps(summary)
+
+
+def test_stop_when_invalid_ends_the_run_at_the_first_check_past_the_limit():
+    scene, signal = near_hinged_slew()
+    tr = simulate(scene, signal, 8.0, method="adams", stop_when_invalid=True)
+    assert not tr.success and tr.message.startswith("stopped at t = ") and "outside NL4 validity" in tr.message
+    assert not tr.valid and tr.t[-1] < 1.0 and tr.t[-1] - tr.validity.t_exceeded <= 8.0 / 50 + 1e-9
+    with pytest.raises(SimulationFailed):
+        simulate(scene, signal, 8.0, method="adams", stop_when_invalid=True, raise_on_failure=True)
+
+
+def test_run_within_validity_and_rigid_runs_are_valid():
+    scene = load_scene("jsv-1m").with_model(modes=1)
+    sig = DriveSignal([0.0, 0.1], [10.0, 0.0], names=("torque",))
+    tr = simulate(scene, sig, 0.2, stop_when_invalid=True)
+    assert tr.success and tr.valid and tr.warnings == [] and tr.validity.message.startswith("within NL4 validity")
+    assert tr.stats["segments"] >= 50                                  # the checks cut the horizon
+    rigid = simulate(rigid_torque_scene(), sig, 0.2)
+    assert rigid.valid and rigid.validity.limit_slope_sq is None and rigid.validity.max_slope_sq == 0.0
 
 
 # ----------------------------------------------------------------------------- command line
