@@ -15,12 +15,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import time
 
-import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from _bench_common import cpu, interp_time, scipy_run
 from model.dynamics import _build_structure, build_model
 from model.scene import load_scene
 from model.simulate import simulate
@@ -31,41 +29,11 @@ T, THETA_T = 4.0, np.pi / 4
 RTOLS = (1e-6, 1e-8, 1e-10)
 
 
-def cpu(fn, repeat):
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.process_time()
-        out = fn()
-        times.append(time.process_time() - t0)
-    return float(np.median(times)), out
-
-
 def build_time(scene, repeat) -> float:
     def build():
         _build_structure.cache_clear()
         return build_model(scene)
     return cpu(build, repeat)[0]
-
-
-def scipy_run(model, signal, method, rtol, t_out):
-    x, u, p = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("p", len(model.p))
-    jac = ca.Function("ode_jac_x", [x, u, p], [ca.jacobian(model.ode(x, u, p), x)])
-    pv = model.p
-
-    def rhs(t, xv):
-        return np.asarray(model.ode(xv, signal(t)[0], pv)).ravel()
-
-    def jacobian(t, xv):
-        return np.asarray(jac(xv, signal(t)[0], pv))
-
-    xs, x0 = [], model.rest_state()
-    for a, b in ((0.0, T), (T, 2 * T)):
-        grid = t_out[(t_out >= a) & (t_out <= b)]
-        kw = {} if method in ("DOP853", "RK45") else {"jac": jacobian}
-        sol = solve_ivp(rhs, (a, b), x0, method=method, t_eval=grid, rtol=rtol, atol=rtol * 1e-2, **kw)
-        xs.append(sol.y.T if a == 0 else sol.y.T[1:])
-        x0 = sol.y[:, -1]
-    return np.vstack(xs)
 
 
 def errors(model, x, ref):
@@ -74,18 +42,6 @@ def errors(model, x, ref):
     y_ref = np.array(model.output.map(ref.shape[0])(ref.T, 0, model.p)).T
     k = model.output_index("tip_deflection")
     return float(np.max(np.abs(y[:, k] - y_ref[:, k]))), float(np.max(np.abs(x[:, idx_th] - ref[:, idx_th])))
-
-
-def interp_time(points, target_err):
-    """Time at target_err on a method's (error, time) curve, log-log interpolation (None outside its range)."""
-    pts = sorted((e, t) for e, t in points if e > 0)
-    errs = np.log([e for e, _ in pts])
-    ts = np.log([t for _, t in pts])
-    order = np.argsort(errs)
-    le = np.log(target_err)
-    if not errs.min() <= le <= errs.max():
-        return None
-    return float(np.exp(np.interp(le, errs[order], ts[order])))
 
 
 def main():
@@ -113,7 +69,8 @@ def main():
             print(rows[-1])
     for method in ("BDF", "Radau", "LSODA", "DOP853"):
         for rtol in RTOLS:
-            sec, x = cpu(lambda: scipy_run(model, signal, method, rtol, t_out), 1 if rtol < 1e-9 else args.repeat)
+            sec, x = cpu(lambda: scipy_run(model, signal, method, rtol, t_out, (0.0, T, 2 * T)),
+                         1 if rtol < 1e-9 else args.repeat)
             rows.append({"method": f"scipy-{method}", "rtol": rtol, "cpu_s": sec,
                          **dict(zip(("err_tip_m", "err_theta_rad"), errors(model, x, ref)))})
             print(rows[-1])
