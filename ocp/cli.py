@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 from model.analysis import describe
 from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
+from model.fidelity import resolve_fidelity
 from model.simulate import DriveSignal, simulate, write_summary
 from ocp.inverse import enforce_limits, rigid_design
 from ocp.profiles import PROFILE_KINDS, make_profile
@@ -28,8 +30,23 @@ def _cmd_presets(args) -> int:
     return 0
 
 
+def _resolved(scene, theta_T: float = math.radians(45.0), T: float = 4.0, signal=None, t_end=None):
+    """A scene with ``fidelity = "auto"`` made concrete for its input (default: the rigid design of theta_T [rad]
+    in T [s], over 2 T); other scenes unchanged. Returns (scene, FidelityChoice or None)."""
+    if not scene.model.auto:
+        return scene, None
+    if signal is None:
+        signal = rigid_design(scene, make_profile("cycloidal", theta_T, T)).signal
+    scene, choice = resolve_fidelity(scene, signal, 2 * T if t_end is None else t_end)
+    print(choice.summary)
+    return scene, choice
+
+
 def _cmd_show(args) -> int:
-    info = describe(load_scene(args.scene))
+    scene, choice = _resolved(load_scene(args.scene))
+    info = describe(scene)
+    if choice is not None:
+        info["fidelity"] = choice.to_dict()
     if args.json:
         print(json.dumps(info, indent=2))
         return 0
@@ -53,12 +70,16 @@ def _cmd_simulate(args) -> int:
     else:
         signal = DriveSignal.from_csv(args.input, scene.drive.kind, hold=args.hold)
     t_end = args.t_end if args.t_end is not None else 2 * max(float(signal.t[-1]), 1e-3)
+    scene, choice = _resolved(scene, signal=signal, t_end=t_end)
     traj = simulate(scene, signal, t_end, rtol=args.rtol, atol=args.atol, method=args.method)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     traj.to_csv(out / "trajectory.csv")
-    summary = {"scene": scene.name, "level": scene.model.level, "modes": scene.model.modes,
-               "success": traj.success, "message": traj.message, "t_end": float(traj.t[-1]), **traj.stats}
+    summary = {"scene": scene.name, "level": scene.model.level, "modes": scene.model.modes, **traj.to_dict()}
+    if choice is not None:
+        summary["fidelity"] = choice.to_dict()
+    for warning in traj.warnings:
+        print(f"flexarm: warning: {warning}", file=sys.stderr)
     for name in ("theta", "tip_deflection", "current"):
         if name in traj.state_names + traj.output_names:
             summary[f"final_{name}"] = float(traj[name][-1])
@@ -78,6 +99,7 @@ def _cmd_design(args) -> int:
     imax = scene.limits.imax if args.imax is None else args.imax
     design = rigid_design(scene, profile, dt=args.dt)
     enforce_limits(scene, design, vmax, imax)
+    scene, _ = _resolved(scene, signal=design.signal, t_end=2 * profile.T)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     design.signal.to_csv(out / "input.csv")
@@ -139,6 +161,7 @@ def _cmd_slew(args) -> int:
     theta_T, T = np.radians(args.angle_deg), args.time
     vmax = scene.limits.vmax if args.vmax is None else args.vmax
     imax = scene.limits.imax if args.imax is None else args.imax
+    scene, _ = _resolved(scene, theta_T, T)
     result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, scheme=args.scheme,
                           solver=args.solver, robust=_parse_robust(args.robust), hold=args.hold)
     comparison = compare_slews(scene, theta_T, T, vmax, imax, result)
@@ -201,7 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="collocation points (default legendre)")
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")
     sl.add_argument("--solver", choices=("fatrop", "ipopt"), default="fatrop",
-                    help="NLP solver (default fatrop; Ipopt takes over when fatrop fails or passes 60 s)")
+                    help="NLP solver (default fatrop; Ipopt takes over when fatrop fails or passes 300 s)")
     sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
     sl.set_defaults(func=_cmd_slew)
     add_study_parser(sub)

@@ -506,7 +506,11 @@ def _run(S: ca.Function, args: dict) -> dict:
         return {"success": False, "status": st.get("return_status", str(exc).splitlines()[-1][:200]),
                 "iterations": int(st.get("iter_count", 0) or 0), "x": None, "f": np.nan}
     st = S.stats()
-    return {"success": bool(st.get("success", False)), "status": str(st.get("return_status", "?")),
+    success = bool(st.get("success", False))
+    status = str(st.get("return_status", "?"))
+    if success and status == "0":     # fatrop reports its success as return status 0
+        status = "Solve_Succeeded"
+    return {"success": success, "status": status,
             "iterations": int(st.get("iter_count", 0) or 0), "x": np.array(res["x"]).ravel(),
             "f": float(res["f"])}
 
