@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.signal
 
+from model.errors import SimulationFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, Trajectory, simulate
 
@@ -136,8 +137,12 @@ def rest_angle(traj: Trajectory, scene: Scene) -> np.ndarray | None:
 def residual_metrics(traj: Trajectory, T: float, theta_T: float, scene: Scene | None = None,
                      t_end: float | None = None) -> ResidualMetrics:
     """Metrics of a trajectory for a slew of ``theta_T`` [rad] in ``T`` [s]; residual window [T, t_end]
-    (default 2T, clipped to the trajectory). ``scene`` (optional) enables theta_rest."""
+    (default 2T, clipped to the trajectory). ``scene`` (optional) enables theta_rest. Raises SimulationFailed
+    when the trajectory stops before T (a failed or a stopped-when-invalid run has no residual window)."""
     t = traj.t
+    if t[-1] < T * (1 - 1e-9):
+        raise SimulationFailed(f"the simulation stopped at t = {t[-1]:.4g} s, before the slew time T = {T:g} s: "
+                               f"{traj.message}")
     t_end = min(2.0 * T if t_end is None else t_end, float(t[-1]))
     tol = 1e-9 * T
     slew, window = t <= T + tol, (t >= T - tol) & (t <= t_end + tol)

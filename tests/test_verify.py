@@ -114,3 +114,16 @@ def test_verification_peaks_include_the_input_samples(em_runs):
     assert rigid.peak_current == pytest.approx(design.peak_current, rel=1e-6)
     assert rigid.peak_torque == pytest.approx(design.peak_torque, rel=1e-6)
     assert flex.to_dict()["residual_frequency_hz"] == flex.metrics.residual_frequency_hz
+
+
+def test_a_trajectory_that_stops_before_T_has_no_residual_window():
+    """A failed or stopped run ends with one clear error, not an exception from inside scipy."""
+    import numpy as np
+    from model.errors import SimulationFailed
+    from model.simulate import Trajectory
+    from ocp.verify import residual_metrics
+    t = np.linspace(0.0, 1.0, 11)
+    traj = Trajectory(t, np.zeros((11, 2)), np.zeros((11, 0)), np.zeros((11, 1)), ("theta", "theta_dot"), (),
+                      ("torque",), False, "integrator failed at t = 1")
+    with pytest.raises(SimulationFailed, match="before the slew time"):
+        residual_metrics(traj, 2.0, 0.5)
