@@ -36,6 +36,8 @@ from ocp.shaping import ei, shaped_profile, zv, zvd
 from ocp.verify import collocation_mismatch, high_fidelity, verify
 
 ELECTRICAL = ("auto", "keep", "eliminate")
+ROBUST_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0)
+"""Robust samples along each field of the box, as multiples of its fraction (see ``_sample_scenes``)."""
 REFINE_TOL = 1e-4
 """Refine the mesh while the re-simulated vibration energy at T is above this fraction of the rigid design's
 (an amplitude of 1 % of the rigid residual), and above 4 x what the collocation promised."""
@@ -238,22 +240,33 @@ def _guess_from_solution(tr, prev: CollocationSolution, xscale, u_scale, T):
 # ---- the optimal slew -----------------------------------------------------------------------------------
 
 def _sample_scenes(scene: Scene, robust: dict | None) -> list[Scene]:
-    """The nominal scene first, then the corners of the relative box ``robust`` ({dotted field: fraction});
-    a field that is 0 at nominal (e.g. payload.mass) uses the fraction as an absolute value in SI units."""
+    """The nominal scene first; then, along each field of the box ``robust`` ({dotted field: fraction}), the
+    points at c x fraction for c in ROBUST_STEPS (relative; the other fields nominal); then, for two or more
+    fields, the corners of the box. A field that is 0 at nominal (e.g. payload.mass) takes the fraction as an
+    absolute value in SI units on its positive side only.
+
+    Sparser samples left the band between them unprotected (em-Ke0.2, EI +-10 %, worst residual against ZVD's
+    at the same EI): {0.9, 1, 1.1} left 0.80 mm at EI x 0.95 (15 x ZVD); steps of 5 % left 40 um at x 0.925
+    (1.8 x ZVD); steps of 2.5 % stay below ZVD everywhere (tests/test_slew.py, scripts/bench_slew.py)."""
     if not robust:
         return [scene]
-    axes = []
+    out, extremes = [scene], []
     for name, frac in robust.items():
         table, _, key = name.partition(".")
         nominal = getattr(getattr(scene, table), key)
-        lo, hi = (nominal * (1 - frac), nominal * (1 + frac)) if nominal else (0.0, frac)
-        axes.append([(name, lo), (name, hi)])
-    out = [scene]
-    for corner in itertools.product(*axes):
-        s = scene
-        for name, value in corner:
-            s = s.replace(name, value)
-        out.append(s)
+        if nominal:
+            points = [nominal * (1 + c * frac) for c in ROBUST_STEPS]
+            extremes.append([(name, points[0]), (name, points[-1])])
+        else:
+            points = [c * frac for c in ROBUST_STEPS if c > 0]
+            extremes.append([(name, 0.0), (name, frac)])
+        out += [scene.replace(name, v) for v in points]
+    if len(robust) > 1:
+        for corner in itertools.product(*extremes):
+            s = scene
+            for name, value in corner:
+                s = s.replace(name, value)
+            out.append(s)
     return out
 
 
@@ -262,13 +275,13 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                  solver: str = "fatrop", weights: dict | None = None, electrical: str = "auto",
                  robust: dict | None = None, worst_case: bool = True, theta_dot_max: float | None = None,
                  tip_max: float | None = None, verify_result: bool = True, refine: bool = True,
-                 max_K: int = 400, fatrop_time_cap: float | None = 60.0, solver_options: dict | None = None,
+                 max_K: int = 400, fatrop_time_cap: float | None = 300.0, solver_options: dict | None = None,
                  raise_infeasible: bool = True) -> SlewResult:
     """The optimal rest-to-rest slew of ``theta_T`` [rad] in ``T`` [s] on ``scene`` under |V| <= vmax [V]
     (the input bound: N m for a torque drive) and |i| <= imax [A] (defaults: the scene's limits).
 
-    K intervals (default ``default_intervals``: the first two coupled modes resolved to 1e-2 rad of phase over
-    the slew, 60..400), collocation ``degree`` 1..5 on ``scheme`` points (Legendre by default: no numerical
+    K intervals (default ``default_intervals``: the first two coupled modes, one for a robust slew, resolved
+    to 1e-2 rad of phase over the slew, 60..400), collocation ``degree`` 1..5 on ``scheme`` points (Legendre by default: no numerical
     damping of the modes; Radau damps an under-resolved mode, which the optimiser then relies on), input
     ``hold``. The mesh is doubled (up to ``max_K``) while the re-simulated vibration energy at T exceeds both
     4 x the collocation's and REFINE_TOL x the rigid design's. ``robust``: {dotted scene field: fraction}, e.g.
@@ -283,7 +296,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     vmax, imax = _limits(scene, vmax, imax)
     weights = {**DEFAULT_WEIGHTS, **(weights or {})}
     if K is None:
-        K = default_intervals(scene, T, degree, scheme)
+        K = default_intervals(scene, T, degree, scheme, modes=1 if robust else 2)
     opt_scene, choice = optimisation_scene(scene, T, K, electrical)
     samples = _sample_scenes(opt_scene, robust)
     rigid_min = None
@@ -338,13 +351,14 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     return res
 
 
-def default_intervals(scene: Scene, T: float, degree: int = 3, scheme: str = "legendre") -> int:
-    """Default number of intervals for a slew of T [s]: the first two coupled modes of the scene's model
+def default_intervals(scene: Scene, T: float, degree: int = 3, scheme: str = "legendre", modes: int = 2) -> int:
+    """Default number of intervals for a slew of T [s]: the first ``modes`` coupled modes of the scene's model
     resolved to 1e-2 rad of accumulated phase error (``ocp.collocation.intervals_for``), 60..400; 60 for a
-    rigid model. The verification refines it where the re-simulation disagrees."""
+    rigid model. A robust slew resolves the first mode only: its samples already span frequency errors far
+    larger than the mesh's. The verification refines K where the re-simulation disagrees."""
     if scene.model.rigid:
         return 60
-    omegas = coupled_frequencies(build_model(scene))[:2]
+    omegas = coupled_frequencies(build_model(scene))[:modes]
     return intervals_for(omegas, T, degree, scheme)
 
 

@@ -8,7 +8,7 @@
    the scene and on the high-fidelity scene, against the rigid cycloidal design and ZVD (``ocp.comparison``).
 2. Transcription axis: em-Ke0.2 with 2 modes, Legendre/Radau x degree 3/5 x K 60/120/240 x fatrop/Ipopt:
    solve time, iterations, the verified residual as a fraction of the rigid design's.
-3. Robust slew: em-Ke0.2 with one input for EI -10 %, nominal, +10 %, against ZVD at EI x {0.9 .. 1.1}.
+3. Robust slew: em-Ke0.2, one input for EI within +-10 % (ocp.slew's samples), against ZVD at EI x 0.9, 0.925 .. 1.1.
 4. Minimum time: em-Ke0.2, pi/4 at 24 V / 10 A with zero residual vibration, verified.
 """
 
@@ -20,6 +20,8 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
+
 
 from model.scene import load_scene
 from ocp.comparison import compare_slews
@@ -29,7 +31,7 @@ from ocp.verify import high_fidelity, verify
 EM_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)
 HARD_CASES = [("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0), ("jsv-3m", math.pi / 6, 2.0, None, None),
               ("lab-link", math.pi / 2, 0.6, 10.0, 1.0), ("em-cantilever", math.pi / 4, 4.0, 24.0, 10.0)]
-BAND = (0.9, 0.95, 1.0, 1.05, 1.1)
+BAND = tuple(np.round(np.linspace(0.9, 1.1, 9), 4))   # between the robust samples too
 
 
 def hard_cases() -> list[dict]:

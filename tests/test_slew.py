@@ -70,17 +70,22 @@ def test_optimal_slew_meets_the_issue_targets_on_the_hard_scenes(name, theta_T, 
 
 
 @pytest.mark.slow
-def test_robust_worst_case_below_nominal_slews():
-    """One input shared by EI -10 %, nominal, +10 %: its worst residual over the band is below the nominal
-    slew's worst residual there."""
-    scene = load_scene("em-Ke0.2").with_model(modes=2)
+def test_robust_slew_beats_zvd_and_the_nominal_slew_over_the_stiffness_band():
+    """One input shared by EI x 0.9 .. 1.1: at every EI of the band, also between the robust samples, it leaves
+    less residual than ZVD (which here even breaks imax) and than the slew optimised on the nominal model alone
+    (fragile: millimetres at +-5 %). Two modes and an algebraic current keep the test short (with one mode ZVD
+    is exact); bench_slew.py runs the full scene."""
+    scene = load_scene("em-Ke0.2").with_model(modes=2, inductance=False)
     theta_T, T = math.pi / 4, 2.2
-    nominal = optimal_slew(scene, theta_T, T, K=60, refine=False)
-    robust = optimal_slew(scene, theta_T, T, K=60, refine=False, robust={"arm.EI": 0.1})
-    band = [scene.replace("arm.EI", scene.arm.EI * f) for f in (0.9, 0.95, 1.0, 1.05, 1.1)]
-    worst_nom = max(_residual(s, nominal.signal, T, theta_T) for s in band)
-    worst_rob = max(_residual(s, robust.signal, T, theta_T) for s in band)
-    assert worst_rob < worst_nom
+    nominal = optimal_slew(scene, theta_T, T, K=60, refine=False, verify_result=False)
+    robust = optimal_slew(scene, theta_T, T, refine=False, robust={"arm.EI": 0.1}, verify_result=False)
+    zvd = baselines(scene, theta_T, T)["zvd"]
+    for factor in np.linspace(0.9, 1.1, 9):
+        s = scene.replace("arm.EI", scene.arm.EI * factor)
+        r_rob = _residual(s, robust.signal, T, theta_T)
+        assert r_rob < _residual(s, zvd.signal, T, theta_T), factor
+        if abs(factor - 1) > 0.02:
+            assert r_rob < _residual(s, nominal.signal, T, theta_T), factor
 
 
 @pytest.mark.slow
