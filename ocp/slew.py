@@ -421,25 +421,24 @@ def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 60) ->
     if key not in _RIGID_MIN_CACHE:
         rigid = scene.with_model(rigid=True)
         _RIGID_MIN_CACHE[key] = minimum_time_slew(rigid, theta_T, vmax, imax, K=K, degree=3, scheme="radau",
-                                                  electrical="keep", zero_vibration=False).T
+                                                  solver="ipopt", electrical="keep", zero_vibration=False).T
     return _RIGID_MIN_CACHE[key]
 
 
 def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None = None, degree: int = 3,
                       scheme: str = "legendre", electrical: str = "auto", zero_vibration: bool = True,
-                      T_guess: float | None = None, solver: str = "ipopt") -> MinimumTime:
+                      T_guess: float | None = None, solver: str = "fatrop") -> MinimumTime:
     """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
-    vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: the first coupled mode resolved
-    to 1e-2 rad of phase over the cycloidal shortest time (``intervals_for``; 60 for a rigid model). Verify the
-    result (``ocp.verify.verify``): em-Ke0.2, pi/4 at 24 V / 10 A: T = 1.75 s, 30 um residual re-simulated."""
+    vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: ``default_intervals`` at the
+    cycloidal shortest time (the first mode alone was not enough: em-Ke0.2 at 24 V / 10 A reached T = 1.76 s
+    with 93 um re-simulated but 1.7 mm on the high-fidelity scene). Verify the result (``ocp.verify.verify``)."""
     vmax, imax = _limits(scene, vmax, imax)
     if vmax is None and imax is None:
         raise InputError("a minimum-time slew needs vmax or imax")
     if T_guess is None:
         T_guess = _cycloidal_shortest(scene, theta_T, vmax, imax)
     if K is None:
-        K = 60 if scene.model.rigid else intervals_for(coupled_frequencies(build_model(scene))[:1], T_guess,
-                                                        degree, scheme)
+        K = default_intervals(scene, T_guess, degree, scheme)
     opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
     model = build_model(opt_scene)
     tr = transcribe(model, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True))
