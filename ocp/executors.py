@@ -1,7 +1,8 @@
 """Executors of a study's chunks (``ocp.study.plan_chunks``) and the progress bar.
 
 Each executor calls ``on_row(row)`` in the calling process as every case finishes (chunks of local processes
-and Dask report when the chunk finishes). A chunk that raises, or whose worker dies, is retried case by case;
+and Dask report when the chunk finishes, the serial executor when the case or its batch does: see
+``ocp.study.iter_chunk``). A chunk that raises, or whose worker dies, is retried case by case;
 a case that still cannot run is recorded as failed with the reason. Parallelism is by processes only: Ipopt
 (optimal slews) is not safe in several threads of one process.
 
@@ -34,10 +35,11 @@ def _plain(v) -> str:
 
 
 def run_serial(study, chunks, on_row) -> None:
-    from ocp.study import run_case
+    """Chunks in this process, each row reported as it finishes (a batch's rows together)."""
+    from ocp.study import iter_chunk
     for cases, compiled in chunks:
-        for case in cases:
-            on_row(run_case(study, case, compiled))
+        for row in iter_chunk(study, cases, compiled):
+            on_row(row)
 
 
 def run_processes(study, chunks, workers: int, on_row) -> None:

@@ -33,18 +33,25 @@ A study file (TOML, read with ``tomllib``)::
     K = 200                           #   defaults: mesh refinement and its high-fidelity check, several s a case;
     verify_result = false             #   a fixed fine K without its verification is much faster)
 
-Every key is checked before anything runs: an unknown key, scene field or task, a malformed sweep, or an
-unavailable task ("optimal" needs ``ocp.slew``) raises ``InputError`` naming the key. A *value* the physics
-rejects (``root.K_e = -1``) is not a study error: that case is recorded as failed with the scene's
-validation message, and the others run.
+Every key is checked before anything runs: an unknown key, scene field or task, or a malformed sweep raises
+``InputError`` naming the key. A *value* the physics rejects (``root.K_e = -1``) is not a study error: that case
+is recorded as failed with the scene's validation message, and the others run.
 
 Tasks (each verified by simulation on the case's own scene over [0, t_end], the same way for every design):
 
 * ``rigid``: the rigid inverse design of a cycloidal slew (``ocp.inverse.rigid_design``);
 * ``zv``, ``zvd``, ``ei``: the cycloid shaped (``ocp.shaping``) for the first coupled mode
   (``model.analysis.coupled_frequencies``), same total time T;
-* ``optimal``: ``ocp.slew.optimal_slew`` (imported lazily), plus its solver status, iterations, total solve time
-  [s] and final number of intervals K.
+* ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s] and final
+  number of intervals K.
+
+When every task is one of BATCH_TASKS (its signal is designed before it is simulated) and the method is adaptive,
+the cases of one model structure are simulated in batches of up to ``model.batch.BATCH_SIZE`` (per task one
+stacked integration, ``model.batch.simulate_batch``, with the same rtol and atol: each case's error is of the
+order of its own run's, and its metrics agree with a single run's within what the tolerance resolves). A batch
+whose integration fails is simulated again case by case, so a failing case is recorded with its own message and
+the others complete. A batch is the chunk a worker runs (``plan_chunks``), cut from the cases still to run
+whatever the executor and the number of workers, so every executor gives the same results.
 
 Per task the metrics (CSV columns ``<task>.<metric>``, SI units) are TASK_METRICS: residual_amplitude [m]
 (half peak-to-peak tip deflection over [T, t_end]), residual_frequency_hz (its FFT peak), current_peak_hz
@@ -64,13 +71,11 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
-import importlib
 import inspect
 import itertools
 import json
 import math
 import os
-import sys
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -82,6 +87,8 @@ from model.errors import FlexarmError, InputError
 from model.scene import TABLES, Scene, load_scene, scene_to_dict
 
 TASKS = ("rigid", "zv", "zvd", "ei", "optimal")
+BATCH_TASKS = ("rigid", "zv", "zvd", "ei")
+"""Tasks whose drive signal is designed before it is simulated: a study of only these is simulated in batches."""
 SWEEP_KINDS = ("grid", "random", "lhs")
 TASK_METRICS = ("residual_amplitude", "residual_frequency_hz", "current_peak_hz", "peak_current", "peak_voltage",
                 "angle_error", "final_angle_error", "within_limits", "wall_time_s")
@@ -229,17 +236,6 @@ def check_field(name: str, where: str = "[sweep.params]") -> None:
         raise InputError(f"{where} {name!r}: unknown scene field (fields of {table}: {', '.join(known)})")
 
 
-def optimal_available() -> tuple[bool, str]:
-    """Whether ``ocp.slew.optimal_slew`` can be imported, and why not."""
-    try:
-        mod = importlib.import_module("ocp.slew")
-    except Exception as exc:  # noqa: BLE001 (any import problem makes the task unavailable)
-        return False, f"ocp.slew cannot be imported ({type(exc).__name__}: {exc})"
-    if not callable(getattr(mod, "optimal_slew", None)):
-        return False, "ocp.slew has no optimal_slew"
-    return True, ""
-
-
 def parse_study(data: dict, name: str = "study", root: Path | None = None) -> Study:
     """Check a study definition (the dict of a study file) and build the Study. Raises InputError naming the key."""
     if not isinstance(data, dict):
@@ -346,9 +342,6 @@ def parse_study(data: dict, name: str = "study", root: Path | None = None) -> St
     if not isinstance(optimal, dict):
         raise InputError("[optimal]: must be a table")
     if "optimal" in run:
-        ok, why = optimal_available()
-        if not ok:
-            raise InputError(f"[tasks].run: task 'optimal' is not available: {why}")
         from ocp.slew import optimal_slew
         accepted = [p for p in inspect.signature(optimal_slew).parameters if p not in _OPTIMAL_FIXED]
         for k in optimal:
@@ -395,23 +388,35 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _verify_metrics(study: Study, scene: Scene, signal, compiled: bool) -> dict:
-    from ocp.verify import verify
+def _simulate(study: Study, scene: Scene, signal, compiled: bool):
+    """The verifying simulation of ``signal`` on ``scene`` over [0, t_end] (a Trajectory, ``success`` False and
+    the reason in ``message`` when it fails)."""
+    from model.simulate import simulate
+    return simulate(scene, signal, study.t_end, compiled=compiled, **_simulate_options(study))
+
+
+def _simulate_options(study: Study) -> dict:
+    """Output grid (step output_dt over [0, t_end]), rtol, atol and method of every verifying simulation."""
     sim = study.simulate
     t_out = np.linspace(0.0, study.t_end, int(round(study.t_end / sim["output_dt"])) + 1)
-    v = verify(scene, signal, study.T, study.theta_T, t_end=study.t_end, t_out=t_out, rtol=sim["rtol"],
-               atol=sim["atol"], method=sim["method"], compiled=compiled)
-    if not v.success:
-        raise FlexarmError(f"simulation failed: {v.trajectory.message}")
-    m = v.metrics
+    return {"t_out": t_out, "rtol": sim["rtol"], "atol": sim["atol"], "method": sim["method"]}
+
+
+def _metrics(study: Study, scene: Scene, signal, traj) -> dict:
+    """TASK_METRICS (but wall_time_s) of a signal's verifying Trajectory; FlexarmError if the simulation failed."""
+    from ocp.verify import _peak, residual_metrics
+    if not traj.success:
+        raise FlexarmError(f"simulation failed: {traj.message}")
+    m = residual_metrics(traj, study.T, study.theta_T, scene, study.t_end)
+    peak_voltage, peak_current = (_peak(traj, signal, name, study.t_end) for name in ("voltage", "current"))
     ok = True
-    if study.vmax is not None and v.peak_voltage is not None:
-        ok = ok and v.peak_voltage <= study.vmax * 1.001
-    if study.imax is not None and v.peak_current is not None:
-        ok = ok and v.peak_current <= study.imax * 1.001
+    if study.vmax is not None and peak_voltage is not None:
+        ok = ok and peak_voltage <= study.vmax * 1.001
+    if study.imax is not None and peak_current is not None:
+        ok = ok and peak_current <= study.imax * 1.001
     return {"residual_amplitude": m.residual_amplitude, "residual_frequency_hz": m.residual_frequency_hz,
-            "current_peak_hz": m.current_residual_frequency_hz, "peak_current": v.peak_current,
-            "peak_voltage": v.peak_voltage, "angle_error": m.angle_error_T,
+            "current_peak_hz": m.current_residual_frequency_hz, "peak_current": peak_current,
+            "peak_voltage": peak_voltage, "angle_error": m.angle_error_T,
             "final_angle_error": m.final_angle_error, "within_limits": bool(ok)}
 
 
@@ -428,19 +433,24 @@ def _design_profile(study: Study, scene: Scene, task: str, f1_hz: float | None):
     return shaping.shaped_profile(base, shaper)
 
 
+def _design_signal(study: Study, scene: Scene, task: str, f1_hz: float | None):
+    """The drive signal of a task of BATCH_TASKS: the rigid design of its (shaped) cycloid, step design_dt."""
+    from ocp.inverse import rigid_design
+    return rigid_design(scene, _design_profile(study, scene, task, f1_hz), dt=study.simulate["design_dt"]).signal
+
+
 def run_task(study: Study, scene: Scene, task: str, f1_hz: float | None, compiled: bool) -> dict:
     """One task on one scene: the design, its verification, the metrics (raises FlexarmError on failure)."""
     start = time.perf_counter()
     out = {}
     if task == "optimal":
-        from ocp.slew import optimal_slew   # lazily: the module may be absent (checked in parse_study)
+        from ocp.slew import optimal_slew   # imported when used: it loads the transcription machinery
         res = optimal_slew(scene, study.theta_T, study.T, study.vmax, study.imax, **study.optimal)
         signal = res.signal
         out.update(status=res.status, iterations=res.iterations, solve_time_s=res.total_solve_time_s, K=res.K)
     else:
-        from ocp.inverse import rigid_design
-        signal = rigid_design(scene, _design_profile(study, scene, task, f1_hz), dt=study.simulate["design_dt"]).signal
-    out.update(_verify_metrics(study, scene, signal, compiled))
+        signal = _design_signal(study, scene, task, f1_hz)
+    out.update(_metrics(study, scene, signal, _simulate(study, scene, signal, compiled)))
     out["wall_time_s"] = time.perf_counter() - start
     return out
 
@@ -454,30 +464,58 @@ def first_frequency_hz(scene: Scene) -> float | None:
     return float(coupled_frequencies(build_model(scene))[0]) / (2 * math.pi)
 
 
+@dataclass
+class _CaseRun:
+    """A case being run: its CSV row so far (strings), its scene and f1 [Hz] (scene None when it is invalid),
+    the messages of its failures and the time spent on it [s]."""
+
+    row: dict
+    scene: Scene | None
+    f1: float | None
+    messages: list
+    seconds: float
+
+    @classmethod
+    def start(cls, study: Study, case: Case) -> "_CaseRun":
+        """The row's case columns, the case's scene and its first frequency (a failure is recorded)."""
+        start = time.perf_counter()
+        row = {"case_id": case.case_id, "index": str(case.index), **{n: _fmt(v) for n, v in case.values}}
+        scene, f1, messages = None, None, []
+        try:
+            scene = case_scene(study, case)
+            f1 = first_frequency_hz(scene)
+            row["f1_hz"] = _fmt(f1)
+        except Exception as exc:  # noqa: BLE001 (a bad case must never stop the study)
+            scene = None
+            messages.append(_message(exc))
+        return cls(row, scene, f1, messages, time.perf_counter() - start)
+
+    def done(self, task: str, metrics: dict) -> None:
+        """Record a task's metrics (their wall_time_s [s] counts to the case's)."""
+        self.row.update({f"{task}.{k}": _fmt(v) for k, v in metrics.items()})
+        self.seconds += metrics["wall_time_s"]
+
+    def fail(self, task: str, exc: BaseException, seconds: float) -> None:
+        """Record a task's failure after ``seconds`` [s] spent on it."""
+        self.messages.append(f"{task}: {_message(exc)}")
+        self.seconds += seconds
+
+    def finish(self) -> dict:
+        """The CSV row (strings): status, message and wall_time_s added."""
+        return {**self.row, "status": "failed" if self.messages else "ok", "message": "; ".join(self.messages),
+                "wall_time_s": _fmt(self.seconds)}
+
+
 def run_case(study: Study, case: Case, compiled: bool = False) -> dict:
     """Run every task of one case; never raises for a case's own failure. Returns the CSV row (strings)."""
-    start = time.perf_counter()
-    row = {"case_id": case.case_id, "index": str(case.index), **{n: _fmt(v) for n, v in case.values}}
-    messages = []
-    try:
-        scene = case_scene(study, case)
-        f1 = first_frequency_hz(scene)
-        row["f1_hz"] = _fmt(f1)
-    except Exception as exc:  # noqa: BLE001 (a bad case must never stop the study)
-        scene = None
-        messages.append(_message(exc))
-    if scene is not None:
-        for task in study.tasks:
-            try:
-                metrics = run_task(study, scene, task, f1, compiled)
-            except Exception as exc:  # noqa: BLE001
-                messages.append(f"{task}: {_message(exc)}")
-                continue
-            row.update({f"{task}.{k}": _fmt(v) for k, v in metrics.items()})
-    row["status"] = "failed" if messages else "ok"
-    row["message"] = "; ".join(messages)
-    row["wall_time_s"] = _fmt(time.perf_counter() - start)
-    return row
+    run = _CaseRun.start(study, case)
+    for task in study.tasks if run.scene is not None else ():
+        start = time.perf_counter()
+        try:
+            run.done(task, run_task(study, run.scene, task, run.f1, compiled))
+        except Exception as exc:  # noqa: BLE001
+            run.fail(task, exc, time.perf_counter() - start)
+    return run.finish()
 
 
 def _message(exc: BaseException) -> str:
@@ -485,9 +523,74 @@ def _message(exc: BaseException) -> str:
     return text if isinstance(exc, FlexarmError) else f"{type(exc).__name__}: {text}"
 
 
+def batched(study: Study) -> bool:
+    """Whether the study's cases are simulated in batches: every task in BATCH_TASKS, an adaptive method."""
+    from model.batch import BATCH_METHODS
+    return set(study.tasks) <= set(BATCH_TASKS) and study.simulate["method"] in BATCH_METHODS
+
+
+def run_batch(study: Study, cases: list[Case], compiled: bool = False) -> list[dict]:
+    """Run every task (all of BATCH_TASKS) of cases of one model structure, each task's simulations as one
+    batched integration (``model.batch``); never raises for a case's own failure. Returns the CSV rows (strings);
+    a case's task wall_time_s [s] is its design and metrics plus its share (1/B) of the batch's integration."""
+    runs = [_CaseRun.start(study, c) for c in cases]
+    ready = [r for r in runs if r.scene is not None]
+    for task in study.tasks:
+        _batched_task(study, task, ready, compiled)
+    return [r.finish() for r in runs]
+
+
+def _batched_task(study: Study, task: str, runs: list[_CaseRun], compiled: bool) -> None:
+    """One task on the cases ``runs``: design every signal, simulate them in one batch, record each metrics."""
+    designs = []
+    for run in runs:
+        start = time.perf_counter()
+        try:
+            designs.append((run, _design_signal(study, run.scene, task, run.f1), time.perf_counter() - start))
+        except Exception as exc:  # noqa: BLE001 (this case's task fails, the others go on)
+            run.fail(task, exc, time.perf_counter() - start)
+    trajectories, share = _batch_trajectories(study, [(r.scene, s) for r, s, _ in designs], compiled)
+    for (run, signal, seconds), traj in zip(designs, trajectories):
+        start = time.perf_counter()
+        try:
+            traj = _simulate(study, run.scene, signal, compiled) if traj is None else traj
+            metrics = _metrics(study, run.scene, signal, traj)
+        except Exception as exc:  # noqa: BLE001
+            run.fail(task, exc, seconds + share + time.perf_counter() - start)
+            continue
+        run.done(task, {**metrics, "wall_time_s": seconds + share + time.perf_counter() - start})
+
+
+def _batch_trajectories(study: Study, designs: list[tuple], compiled: bool) -> tuple[list, float]:
+    """The Trajectories of (scene, signal) pairs of one structure from one batched integration, and each case's
+    share of its time [s]. Nones instead when there is one case or the batch fails (a failing case fails it):
+    each case is then simulated alone (``_simulate``), which records its own failure."""
+    if len(designs) < 2:
+        return [None] * len(designs), 0.0
+    from model.batch import simulate_batch
+    from model.dynamics import build_model
+    start = time.perf_counter()
+    try:
+        trajectories = simulate_batch([build_model(scene) for scene, _ in designs], [s for _, s in designs],
+                                      study.t_end, compiled=compiled, **_simulate_options(study))
+    except Exception:  # noqa: BLE001 (any failure of the batch: isolate the failing case by simulating alone)
+        trajectories = [None] * len(designs)
+    return trajectories, (time.perf_counter() - start) / len(designs)
+
+
+def iter_chunk(study: Study, cases: list[Case], compiled: bool = False):
+    """The CSV rows of a chunk's cases (of one model structure: its Functions are built once), as they finish:
+    case by case, or a batch's rows together when the study is ``batched``."""
+    if batched(study) and len(cases) > 1:
+        yield from run_batch(study, cases, compiled)
+    else:
+        for case in cases:
+            yield run_case(study, case, compiled)
+
+
 def run_chunk(study: Study, cases: list[Case], compiled: bool = False) -> list[dict]:
-    """Run cases (of one model structure: the first builds the CasADi Functions, the others reuse them)."""
-    return [run_case(study, c, compiled) for c in cases]
+    """The CSV rows of a chunk's cases (``iter_chunk``), all at once (for worker processes)."""
+    return list(iter_chunk(study, cases, compiled))
 
 
 # --------------------------------------------------------------------------------------------- results
@@ -558,7 +661,10 @@ class StudyRun:
 def plan_chunks(study: Study, cases: list[Case], workers: int, chunk_size: int | None = None) -> list[tuple]:
     """Group cases by model structure (``model.dynamics.structure_key``) and cut each group into chunks
     ``(cases, compiled)``: a chunk runs in one worker, which builds its structure's Functions once. Cases
-    whose scene is invalid form their own chunks (they fail fast)."""
+    whose scene is invalid form their own chunks (they fail fast). A ``batched`` study's chunks are its batches:
+    equal parts of at most BATCH_SIZE cases of a group, whatever the number of workers; otherwise chunks of at
+    most 25 cases, two a worker where a group allows it. ``chunk_size`` fixes the size instead."""
+    from model.batch import BATCH_SIZE
     from model.compiled import compiler
     from model.dynamics import structure_key
     groups: dict = {}
@@ -572,7 +678,12 @@ def plan_chunks(study: Study, cases: list[Case], workers: int, chunk_size: int |
     chunks = []
     for key, group in groups.items():
         compiled = bool(mode) if mode != "auto" else (len(group) >= COMPILE_MIN_CASES and compiler() is not None)
-        size = chunk_size or max(1, min(25, math.ceil(len(group) / (2 * max(1, workers)))))
+        if chunk_size:
+            size = chunk_size
+        elif batched(study):
+            size = math.ceil(len(group) / math.ceil(len(group) / BATCH_SIZE))
+        else:
+            size = max(1, min(25, math.ceil(len(group) / (2 * max(1, workers)))))
         chunks += [(group[i:i + size], compiled and key != "invalid") for i in range(0, len(group), size)]
     return chunks
 

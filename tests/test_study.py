@@ -3,7 +3,7 @@ cases that do not stop a study, equal metrics from every executor, resuming an i
 
 import csv
 import io
-import os
+import math
 import signal
 import subprocess
 import sys
@@ -11,7 +11,9 @@ import time
 
 import pytest
 
+from model.batch import BATCH_SIZE
 from model.errors import InputError
+from model.simulate import DriveSignal
 from ocp import study as st
 from ocp.executors import Progress
 
@@ -78,13 +80,6 @@ def test_a_study_error_stops_before_anything_runs(tmp_path):
     assert not out.exists()
 
 
-def test_optimal_task_without_ocp_slew_is_an_error_before_running(tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "ocp.slew", None)   # import ocp.slew now raises ImportError
-    path = write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n[tasks]\nrun = ["rigid", "optimal"]\n')
-    with pytest.raises(InputError, match="task 'optimal' is not available"):
-        st.load_study(path)
-
-
 def test_invalid_physics_value_is_a_failed_case_and_the_others_complete(tmp_path):
     study = st.load_study(write(tmp_path, '[sweep.params]\n"root.K_e" = [-1, 10.0, "inf"]\n[tasks]\nrun=["rigid"]\n'))
     run = st.run_study(study, tmp_path / "out", workers=1, progress=False, figures=False)
@@ -132,6 +127,72 @@ def test_cases_sharing_a_model_structure_share_a_chunk(tmp_path):
     assert all(compiled is False for _, compiled in chunks)
 
 
+def test_a_batched_study_has_executor_independent_batches_of_one_structure(tmp_path):
+    """120 cases of one structure: as few batches as BATCH_SIZE allows, of equal sizes, the same for any number
+    of workers; with the optimal task (not batched) the chunks stay small, two a worker."""
+    study = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = ' + str([60.0 + k / 4 for k in range(120)])
+                                + '\n[tasks]\nrun = ["rigid", "ei"]\n'))
+    assert st.batched(study)
+    n = math.ceil(120 / BATCH_SIZE)
+    for workers in (1, 2, 7):
+        sizes = [len(c) for c, _ in st.plan_chunks(study, study.cases(), workers)]
+        assert len(sizes) == n and sum(sizes) == 120 and max(sizes) <= BATCH_SIZE and max(sizes) - min(sizes) <= 1
+    mixed = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [60.0, 70.0, 80.0, 90.0]\n'
+                                          '[tasks]\nrun = ["rigid", "optimal"]\n'))
+    assert not st.batched(mixed)
+    assert [len(c) for c, _ in st.plan_chunks(mixed, mixed.cases(), workers=2)] == [1, 1, 1, 1]
+
+
+def close(batched: dict, alone: dict, study) -> bool:
+    """Metrics of one case batched and alone agree within what the integration tolerance resolves on this small
+    scene (rtol 1e-6, atol 1e-8; test_batch.py measures the runs' errors): residual amplitudes to 1e-6 m (10x the
+    ~1e-7 m tip-deflection error), angles to 10 rtol theta_T (the hub angle's error is up to ~rtol theta_T),
+    peaks and frequencies to 1e-3 relative, flags exactly. A ZV residual of 2e-7 m is thus only resolved to ~50 %."""
+    for key, a in alone.items():
+        b = batched[key]
+        if "wall_time" in key or a == b:
+            continue
+        a, b = float(a), float(b)
+        if "residual_amplitude" in key:
+            ok = abs(a - b) <= 1e-6
+        elif "angle_error" in key:
+            ok = abs(a - b) <= 10 * study.simulate["rtol"] * study.theta_T
+        else:
+            ok = abs(a - b) <= 1e-3 * abs(a)
+        if not ok:
+            return False
+    return True
+
+
+def test_a_case_failing_its_batch_fails_alone_and_the_others_complete(tmp_path, monkeypatch):
+    """A designed signal the integrator rejects (x 1e300) fails the batch of its task (rigid); that task is
+    simulated again case by case: the case is recorded failed with the message it gets alone, the others get
+    exactly their metrics alone (chunk_size = 1: no batching), and the other task (zv, batched) agrees with them
+    within the integration tolerance."""
+    study = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [60.0, 70.0, 80.0, 90.0]\n'
+                                          '[tasks]\nrun = ["rigid", "zv"]\n'))
+    design = st._design_signal
+
+    def overdriven(study, scene, task, f1_hz):
+        signal = design(study, scene, task, f1_hz)
+        if task == "rigid" and scene.arm.EI == 70.0:
+            return DriveSignal(signal.t, signal.values * 1e300, signal.hold, signal.names)
+        return signal
+
+    monkeypatch.setattr(st, "_design_signal", overdriven)
+    runs = {label: st.read_results(st.run_study(study, tmp_path / label, workers=1, progress=False, figures=False,
+                                                chunk_size=size).results)
+            for label, size in (("batched", None), ("alone", 1))}
+    batched, alone = runs["batched"], runs["alone"]
+    assert [r["status"] for r in batched] == ["ok", "failed", "ok", "ok"]
+    assert batched[1]["message"] == alone[1]["message"]
+    assert batched[1]["message"].startswith("rigid: simulation failed: integrator failed in [0, 1] s")
+    assert batched[1]["rigid.residual_amplitude"] == "" and batched[1]["zv.residual_amplitude"] != ""
+    assert all(close(b, a, study) for b, a in zip(batched, alone))
+    assert batched[0]["rigid.residual_amplitude"] == alone[0]["rigid.residual_amplitude"]   # simulated alone
+    assert batched[0]["zv.residual_amplitude"] != alone[0]["zv.residual_amplitude"]         # batched
+
+
 def test_serial_processes_and_dask_give_the_same_metrics(tmp_path):
     pytest.importorskip("distributed")
     study = st.load_study(write(tmp_path, GRID))
@@ -165,7 +226,8 @@ def test_resume_after_a_partial_run_computes_only_the_remaining_cases(tmp_path):
 
 
 def test_killed_study_resumes_without_recomputing_finished_cases(tmp_path):
-    text = '[sweep.params]\n"arm.EI" = [50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0, 85.0, 90.0, 95.0, 100.0, 105.0]\n' \
+    """Three model structures (payload mass) of four cases: three batches, whose rows arrive four at a time."""
+    text = '[sweep.params]\n"payload.mass" = [0.0, 0.1, 0.2]\n"arm.EI" = [50.0, 65.0, 80.0, 95.0]\n' \
            '[tasks]\nrun = ["rigid", "zv", "zvd", "ei"]\n'
     path = write(tmp_path, text)
     out = tmp_path / "out"
@@ -200,8 +262,6 @@ def test_results_of_another_study_in_the_same_folder_are_refused(tmp_path):
 
 
 def test_optimal_task_records_solver_status_and_verification(tmp_path):
-    ok, why = st.optimal_available()
-    assert ok, why
     text = '[sweep.params]\n"arm.EI" = [75.0]\n[tasks]\nrun = ["rigid", "optimal"]\n[optimal]\nK = 200\nverify_result = false\n'
     path = tmp_path / "o.toml"
     path.write_text(BASE.replace("time = 1.0", "time = 2.0") + text)
