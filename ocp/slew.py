@@ -211,7 +211,7 @@ def rigid_reference(models, theta_T: float, T: float, tr, vmax, imax):
         u[-1] = 0.0
     else:
         u = design.signal((t_k[:-1] + t_k[1:]) / 2)[:, 0] / u_scale
-    return dict(design=design, xscale=xscale, u_scale=u_scale, i_scale=i_scale, E_ref=E_ref, xk=xk, xc=xc, u=u,
+    return dict(xscale=xscale, u_scale=u_scale, i_scale=i_scale, E_ref=E_ref, xk=xk, xc=xc, u=u,
                 E_rigid_T=[float(np.interp(T, tr_.t, e)) for tr_, e in zip(trajs, E)])
 
 
