@@ -30,20 +30,23 @@ def _cmd_presets(args) -> int:
     return 0
 
 
-def _resolved(scene, theta_T: float = math.radians(45.0), T: float = 4.0, signal=None, t_end=None):
+def _resolved(scene, theta_T: float = math.radians(45.0), T: float = 4.0, signal=None, t_end=None,
+              announce: bool = True):
     """A scene with ``fidelity = "auto"`` made concrete for its input (default: the rigid design of theta_T [rad]
-    in T [s], over 2 T); other scenes unchanged. Returns (scene, FidelityChoice or None)."""
+    in T [s], over 2 T), the choice printed when ``announce``; other scenes unchanged.
+    Returns (scene, FidelityChoice or None)."""
     if not scene.model.auto:
         return scene, None
     if signal is None:
         signal = rigid_design(scene, make_profile("cycloidal", theta_T, T)).signal
     scene, choice = resolve_fidelity(scene, signal, 2 * T if t_end is None else t_end)
-    print(choice.summary)
+    if announce:
+        print(choice.summary)
     return scene, choice
 
 
 def _cmd_show(args) -> int:
-    scene, choice = _resolved(load_scene(args.scene))
+    scene, choice = _resolved(load_scene(args.scene), announce=not args.json)
     info = describe(scene)
     if choice is not None:
         info["fidelity"] = choice.to_dict()

@@ -46,9 +46,9 @@ T_END = "0.01"
 NUMBER_FIELDS = ("arm.length", "arm.rho", "arm.EI", "hub.radius", "hub.mass", "hub.extra_inertia", "root.K_e",
                  "root.attachment_deg", "payload.mass", "payload.inertia", "motor.R_a", "motor.L_a", "motor.K_m",
                  "motor.K_b", "motor.B", "motor.gear_ratio", "motor.efficiency", "model.damping", "limits.vmax",
-                 "limits.imax")
+                 "limits.imax", "model.tolerance")
 BOOL_FIELDS = ("model.coupling", "model.inductance", "model.rigid", "model.linearized")
-STRING_FIELDS = ("drive.kind", "model.shortening")
+STRING_FIELDS = ("drive.kind", "model.shortening", "model.fidelity")
 INT_FIELDS = ("model.modes",)
 TABLES = ("arm", "hub", "root", "payload", "motor", "drive", "model", "limits")
 
@@ -74,6 +74,7 @@ def _values(dotted: str) -> tuple[str, ...]:
 
 VALID_ALTERNATIVES = {   # in-range values that must run (or name the field they make inconsistent)
     "drive.kind": ('"torque"', '"angle"', '"voltage"'), "model.shortening": ('"none"', '"exact"'),
+    "model.fidelity": ('"auto"', '"fixed"'),
     "model.modes": ("1", "8"), "model.rigid": ("true",), "model.inductance": ("false",),
     "model.linearized": ("true",), "model.coupling": ("false",), "root.K_e": ('"inf"', "1e-3", "1e8"),
     "root.attachment_deg": ("90.0", "-180.0", "180.0", "180.5"), "model.damping": ("0.999", "1.0"),
