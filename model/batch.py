@@ -27,7 +27,7 @@ make each case pass its own single-run local test at every step (measured: +15 %
 the global error); it is not done.
 
 Cost (2-mode NL4, 8 s, rtol 1e-6, Adams, compiled; the shared 2-core machine): ~1.7 us a case and step against
-~4.4 us alone, 13-17 ms of integration a case for B = 32..128 against ~25 ms alone; outputs (compiled, 4,001
+~4.4 us alone, 13-17 ms of integration a case for B = 10..128 against ~25-29 ms alone; outputs (compiled, 4,001
 times) ~5 ms a case. Functional iteration instead of Newton takes 1.3-1.5x the steps (the 2 ms electrical time
 constant limits it) and is slower; the sparse direct solvers ("qr", the default, and "csparse") are equal on
 the block-diagonal Jacobian; CVODES's Adams order cap and ``always_recalculate_jacobian`` change nothing.
@@ -49,9 +49,10 @@ from .simulate import DriveSignal, Trajectory, Validity, _first_line, _mapped, _
 BATCH_METHODS = ("cvodes", "adams", "idas")
 """The adaptive methods of ``model.simulate.METHODS``, the ones a batch integrates."""
 BATCH_SIZE = 25
-"""Default number of cases a batch. The cost a case is flat from B ~ 10 to 125 (scripts/bench_study.py: 27-29 ms
-CPU a case serially, integration 13-17 ms): a larger batch shares the per-step overhead more but takes more
-steps. 25 keeps a 250-case structure in ten batches (load balance) and a failing case's batch small."""
+"""Default number of cases a batch. The cost a case is flat from B = 10 to 125 (scripts/bench_study.py: 27-35 ms
+CPU a case serially over repeated runs, no trend; integration 13-17 ms): a larger batch shares the per-step
+overhead more but takes more steps. 25 keeps a 250-case structure in ten batches (load balance) and a failing
+case's batch small."""
 BATCH_MAX_STEPS = 20000
 """Step limit of a batch between two output times, 1/10 of ``model.simulate``'s: a case that needs more fails
 its batch early (the batch's work is B times a case's) and is then simulated alone, with the full limit."""

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp.study import optimal_available, parse_study, read_results, run_study
+from ocp.study import parse_study, read_results, run_study
 
 HERE = Path(__file__).resolve().parent
 DOCS = HERE.parents[1] / "docs" / "studies"
@@ -74,11 +74,6 @@ def main():
     for name in STUDIES if args.only is None else (args.only,):
         data = tomllib.loads((HERE / f"{name}.toml").read_text())
         note = ""
-        if "optimal" in data["tasks"]["run"] and not optimal_available()[0]:
-            data["tasks"]["run"].remove("optimal")
-            data.pop("optimal", None)
-            note = f"optimal task dropped: {optimal_available()[1]}"
-            print(note)
         study = parse_study(data, name=name, root=HERE)
         out = DOCS / name
         run = run_study(study, out, workers=args.workers, dask=args.dask)
