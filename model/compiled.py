@@ -1,4 +1,4 @@
-"""Compiled CasADi Functions: C code generation, a C compiler, and an on-disk cache keyed by the code's hash.
+"""Compiled CasADi Functions: C code generation, a C compiler, and an on-disk cache keyed by the Functions' hash.
 
 ``compiled(f)`` returns an external Function equal to ``f`` (and to its Jacobian, which integrators and solvers
 ask for), evaluated by machine code instead of CasADi's virtual machine: about 5-7x faster for the model's right
@@ -35,30 +35,53 @@ def compiler() -> str | None:
 def compiled(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """``fn`` and its Jacobian as compiled machine code (cached on disk by the hash of the generated C, and in
     this process by the Function object, so repeated calls cost nothing)."""
-    return _compiled(fn, tuple(flags), str(cache_dir()))
+    return _with_jacobian(fn, tuple(flags), str(cache_dir()))
 
 
 @functools.lru_cache(maxsize=128)
-def _compiled(fn: ca.Function, flags: tuple[str, ...], folder: str) -> ca.Function:
+def _with_jacobian(fn: ca.Function, flags: tuple[str, ...], folder: str) -> ca.Function:
+    return _compiled((fn, fn.jacobian()), flags, folder)[0]
+
+
+def compiled_functions(fns: tuple[ca.Function, ...], flags: tuple[str, ...] = ("-O1",)) -> tuple[ca.Function, ...]:
+    """The Functions ``fns`` (distinct names) compiled into one cached library, as external Functions in order."""
+    return _compiled(tuple(fns), tuple(flags), str(cache_dir()))
+
+
+def library_path(fns: tuple[ca.Function, ...], flags: tuple[str, ...] = ("-O1",)) -> Path:
+    """Where the compiled library of ``fns`` lives in the cache: named by the hash of the Functions' serialized
+    form (deterministic for the same expressions), the compiler flags and the CasADi version."""
+    digest = hashlib.sha256()
+    for fn in fns:
+        digest.update(fn.serialize().encode())
+    digest.update((" ".join(flags) + ca.__version__).encode())
+    return cache_dir() / f"{fns[0].name()}_{digest.hexdigest()[:20]}.so"
+
+
+@functools.lru_cache(maxsize=128)
+def _compiled(fns: tuple[ca.Function, ...], flags: tuple[str, ...], folder: str) -> tuple[ca.Function, ...]:
+    library = library_path(fns, flags)
+    if not library.exists():
+        _build(fns, flags, library)
+    return tuple(ca.external(fn.name(), str(library)) for fn in fns)
+
+
+def _build(fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) -> None:
     cc = compiler()
+    name = fns[0].name()
     if cc is None:
-        raise FlexarmError("no C compiler found (set CC): cannot compile the model; use compiled=False")
+        raise FlexarmError(f"no C compiler found (set CC): cannot compile {name}; use compiled=False")
     with tempfile.TemporaryDirectory() as tmp:
         gen = ca.CodeGenerator("flexarm_fn.c", {"with_header": False})
-        gen.add(fn)
-        gen.add(fn.jacobian())
+        for fn in fns:
+            gen.add(fn)
         gen.generate(tmp + os.sep)
-        source = Path(tmp, "flexarm_fn.c").read_bytes()
-        digest = hashlib.sha256(source + " ".join(flags).encode()).hexdigest()[:20]
-        library = Path(folder) / f"{fn.name()}_{digest}.so"
-        if not library.exists():
-            library.parent.mkdir(parents=True, exist_ok=True)
-            partial = Path(tmp, library.name)
-            run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(Path(tmp, "flexarm_fn.c")), "-o", str(partial),
-                                  "-lm"], capture_output=True, text=True)
-            if run.returncode != 0:
-                raise FlexarmError(f"compiling {fn.name()} failed: {run.stderr.strip().splitlines()[-1:]}")
-            staged = library.parent / f"{library.name}.{os.getpid()}.tmp"
-            shutil.move(str(partial), staged)
-            os.replace(staged, library)                 # atomic: other processes see all or nothing
-    return ca.external(fn.name(), str(library))
+        library.parent.mkdir(parents=True, exist_ok=True)
+        partial = Path(tmp, library.name)
+        run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(Path(tmp, "flexarm_fn.c")), "-o", str(partial),
+                              "-lm"], capture_output=True, text=True)
+        if run.returncode != 0:
+            raise FlexarmError(f"compiling {name} failed: {run.stderr.strip().splitlines()[-1:]}")
+        staged = library.parent / f"{library.name}.{os.getpid()}.tmp"
+        shutil.move(str(partial), staged)
+        os.replace(staged, library)                 # atomic: other processes see all or nothing
