@@ -62,6 +62,8 @@ from model.dynamics import Model, structure_key
 from model.errors import InputError, SolverFailed
 from model.simulate import DriveSignal
 
+from .stagewise import stagewise_nlp
+
 SCHEMES = ("radau", "legendre")
 FIXED_TIME_OBJECTIVE_SCALE = 1e3
 """Factor on a fixed-time objective handed to the solver: a good slew leaves 1e-6..1e-5 of E_ref, and with an
@@ -135,6 +137,7 @@ class Options:
     free_time: bool = False
     worst_case: bool = False          # robust objective: worst sample (epigraph) instead of the mean
     state_bounds: bool = False        # rows for |theta_dot| and |tip deflection| at every point
+    compiled: bool | str = "auto"     # stage derivatives as compiled C: True, False, "auto" (ocp.stagewise)
 
 
 @dataclass
@@ -203,7 +206,7 @@ class Transcription:
 
     # ---- layout -------------------------------------------------------------------------------------
     def _build(self):
-        o, S, nx, d, h = self.opts, self.S, self.nx, self.d, self.h
+        o, S, nx, d = self.opts, self.S, self.nx, self.d
         self.i_u = S * nx                              # the input-memory entry of z
         nz = S * nx + 1
         self.i_T = nz if o.free_time else None
@@ -213,11 +216,12 @@ class Transcription:
         self.nz = nz
         self.nw = 1 + S * d * nx
         # NLP parameters: T (T_ref for free time), theta_T, p of every sample, x scales, u_scale, i_scale,
-        # E_ref, w_vib, w_smooth, w_copper, w_time, the tip/theta_dot scales and the objective scale
-        self.n_par = 2 + S * self.np + nx + 10
+        # E_ref, w_vib, w_smooth, w_copper, w_time, the tip/theta_dot scales, the interval h = 1/K (a parameter,
+        # so that the stage code does not depend on K) and the objective scale
+        self.n_par = 2 + S * self.np + nx + 11
         z, w, zn, P = (ca.SX.sym("z", nz), ca.SX.sym("w", self.nw), ca.SX.sym("zn", nz),
                        ca.SX.sym("P", self.n_par))
-        T, theta_T, ps, xs, us, iscale, Eref, wv, ws, wc, wt, tipscale, thdscale, _ = self._unpack(P)
+        T, theta_T, ps, xs, us, iscale, Eref, wv, ws, wc, wt, tipscale, thdscale, h, _ = self._unpack(P)
         T_eff = T * z[self.i_T] if o.free_time else T
         # input at the collocation points
         if o.hold == "linear":
@@ -262,7 +266,8 @@ class Transcription:
             gap.append(zn[self.i_eta] - z[self.i_eta])
         self.n_gap, self.n_coll, self.n_path = nz, S * d * nx, len(path)
         g = ca.vertcat(*gap, *coll, *path)
-        L = ws * smooth + wc * copper
+        f_scale = P[self.n_par - 1]
+        L = f_scale * (ws * smooth + wc * copper)
         self.stage = ca.Function("stage", [z, w, zn, P], [g, L], ["z", "w", "zn", "P"], ["g", "L"],
                                  {"cse": True})
         # terminal: vibration energy of every sample
@@ -280,20 +285,11 @@ class Transcription:
         if o.free_time:
             LK = LK + wt * z[self.i_T]
         self.n_term = gK.numel()
-        self.terminal = ca.Function("terminal", [z, P], [gK, LK, ca.vertcat(*E) * Eref], ["z", "P"],
+        self.terminal = ca.Function("terminal", [z, P], [gK, f_scale * LK, ca.vertcat(*E) * Eref], ["z", "P"],
                                     ["g", "L", "E"], {"cse": True})
-        # the NLP, stage by stage; the stage function mapped over K
+        # the NLP, stage by stage, with stage-wise (optionally compiled) derivatives
         K = self.K
-        W = ca.MX.sym("W", nz + self.nw, K)
-        zK = ca.MX.sym("zK", nz)
-        Pm = ca.MX.sym("P", self.n_par)
-        Zn = ca.horzcat(W[:nz, 1:], zK) if K > 1 else zK
-        Fmap = self.stage.map(K, "serial")
-        G, Ls = Fmap(W[:nz, :], W[nz:, :], Zn, ca.repmat(Pm, 1, K))
-        gK, LK, _ = self.terminal(zK, Pm)
-        f_scale = Pm[self.n_par - 1]
-        self.nlp = {"x": ca.vertcat(ca.vec(W), zK), "p": Pm, "f": f_scale * (ca.sum2(Ls) + LK),
-                    "g": ca.vertcat(ca.vec(G), gK)}
+        self.nlp, self.derivatives, self.compiled = stagewise_nlp(self.stage, self.terminal, K, compiled=o.compiled)
         rows = np.r_[np.ones(self.n_gap + self.n_coll, bool), np.zeros(self.n_path, bool)]
         self.equality = np.r_[np.tile(rows, K), np.zeros(self.n_term, bool)].tolist()
         self.n_var = K * (nz + self.nw) + nz
@@ -304,7 +300,7 @@ class Transcription:
         ps = [P[2 + s * npar: 2 + (s + 1) * npar] for s in range(S)]
         o = 2 + S * npar
         xs = P[o:o + nx]
-        rest = [P[o + nx + k] for k in range(10)]
+        rest = [P[o + nx + k] for k in range(11)]
         return (T, theta_T, ps, xs, *rest)
 
     # ---- solver -------------------------------------------------------------------------------------
@@ -312,7 +308,8 @@ class Transcription:
         """The nlpsol of this transcription for ``name`` ("ipopt" or "fatrop"), cached per options."""
         key = (name, repr(sorted((options or {}).items())))
         if key not in self._solvers:
-            opts = {"print_time": False, "expand": False}
+            opts = {"print_time": False, "expand": False, "calc_lam_p": False,
+                    "cache": self.derivatives[name] if name in self.derivatives else {}}
             if name == "ipopt":
                 ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps"}
                 ipopt.update(options or {})
@@ -330,7 +327,7 @@ class Transcription:
                    thd_scale=1.0) -> np.ndarray:
         w = {"vib": 1.0, "smooth": 1e-3, "copper": 0.0, "time": 1.0, **(weights or {})}
         return np.r_[T, theta_T, np.concatenate([np.asarray(p, float) for p in ps]), xscale, u_scale, i_scale,
-                     E_ref, w["vib"], w["smooth"], w["copper"], w["time"], tip_scale, thd_scale,
+                     E_ref, w["vib"], w["smooth"], w["copper"], w["time"], tip_scale, thd_scale, self.h,
                      1.0 if self.opts.free_time else FIXED_TIME_OBJECTIVE_SCALE]
 
     def bounds(self, theta_T, xscale, u_scale, i_scale, umax, imax, thd_max=None, tip_max=None,

@@ -276,7 +276,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                  robust: dict | None = None, worst_case: bool = True, theta_dot_max: float | None = None,
                  tip_max: float | None = None, verify_result: bool = True, refine: bool = True,
                  max_K: int = 400, fatrop_time_cap: float | None = 300.0, solver_options: dict | None = None,
-                 raise_infeasible: bool = True) -> SlewResult:
+                 raise_infeasible: bool = True, compiled: bool | str = "auto") -> SlewResult:
     """The optimal rest-to-rest slew of ``theta_T`` [rad] in ``T`` [s] on ``scene`` under |V| <= vmax [V]
     (the input bound: N m for a torque drive) and |i| <= imax [A] (defaults: the scene's limits).
 
@@ -286,7 +286,8 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     ``hold``. The mesh is doubled (up to ``max_K``) while the re-simulated vibration energy at T exceeds both
     4 x the collocation's and REFINE_TOL x the rigid design's. ``robust``: {dotted scene field: fraction}, e.g.
     {"arm.EI": 0.2, "payload.mass": 0.2} -> the nominal and the box corners share the input, minimising the
-    worst (``worst_case``) or mean vibration energy. Raises InfeasibleSlew (with ``shortest_time``) when no
+    worst (``worst_case``) or mean vibration energy. ``compiled``: the NLP's stage derivatives as compiled C
+    code (True), in CasADi's virtual machine (False) or "auto" (``ocp.stagewise``). Raises InfeasibleSlew (with ``shortest_time``) when no
     input within the limits reaches theta_T at rest in T, SolverFailed when the solver fails otherwise.
     """
     if not (math.isfinite(T) and T > 0 and math.isfinite(theta_T) and theta_T != 0):
@@ -310,7 +311,8 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
         models = tuple(build_model(s) for s in samples)
         tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold=hold,
                                         worst_case=worst_case and len(models) > 1,
-                                        state_bounds=theta_dot_max is not None or tip_max is not None))
+                                        state_bounds=theta_dot_max is not None or tip_max is not None,
+                                        compiled=compiled))
         ref = rigid_reference(models, theta_T, T, tr, vmax, imax)
         guess = (tr.pack_guess(ref["xk"], ref["xc"], ref["u"]) if prev is None
                  else _guess_from_solution(tr, prev, ref["xscale"], ref["u_scale"], T))

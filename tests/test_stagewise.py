@@ -1,0 +1,95 @@
+"""The stage-wise NLP derivatives (ocp.stagewise) equal CasADi's own automatic derivatives of the same NLP.
+
+Both sides are exact AD of the same expressions evaluated in a different order, so they agree to rounding:
+the tolerance 1e-9 relative to the largest entry is far above accumulated rounding (~1e-13 here) and far below
+any structural error (a misplaced or missing block is O(1) of its entries).
+"""
+
+import numpy as np
+import pytest
+import casadi as ca
+
+from model.dynamics import build_model
+from model.scene import load_scene
+from ocp.collocation import Options, Transcription
+
+RTOL = 1e-9
+
+
+def _reference(tr: Transcription):
+    """CasADi's automatic derivatives of the NLP written with the (SX, differentiable) stage Functions."""
+    X, Pm = tr.nlp["x"], tr.nlp["p"]
+    K, nz, nw = tr.K, tr.nz, tr.nw
+    W = ca.reshape(X[:K * (nz + nw)], nz + nw, K)
+    zK = X[K * (nz + nw):]
+    G, Ls = tr.stage.map(K)(W[:nz, :], W[nz:, :], ca.horzcat(W[:nz, 1:], zK), ca.repmat(Pm, 1, K))
+    gK, LK, _ = tr.terminal(zK, Pm)
+    f, g = ca.sum2(Ls) + LK, ca.vertcat(ca.vec(G), gK)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+    H = ca.hessian(lam_f * f + ca.dot(lam_g, g), X)[0]
+    grad_lag = ca.gradient(lam_f * f + ca.dot(lam_g, g), X)
+    return ca.Function("ref", [X, Pm, lam_f, lam_g],
+                       [f, g, ca.gradient(f, X), ca.jacobian(g, X), H, grad_lag,
+                        ca.gradient(lam_f * f + ca.dot(lam_g, g), Pm)])
+
+
+def _close(a, b):
+    a, b = np.asarray(ca.DM(a).full()), np.asarray(ca.DM(b).full())
+    scale = max(np.abs(b).max(), 1e-300)
+    assert a.shape == b.shape
+    assert np.abs(a - b).max() <= RTOL * scale
+
+
+@pytest.mark.parametrize("case", [
+    dict(scene="em-Ke0.2", modes=1, opts=dict(K=4, degree=2, scheme="legendre")),
+    dict(scene="em-Ke0.2", modes=2, opts=dict(K=3, degree=3, scheme="radau", hold="zoh", free_time=True)),
+    dict(scene="jsv-3m", modes=1, opts=dict(K=3, degree=1, scheme="legendre", state_bounds=True)),
+    dict(scene="em-Ke0.2", modes=1, robust=True, opts=dict(K=3, degree=2, scheme="legendre", worst_case=True)),
+])
+def test_stagewise_derivatives_equal_casadi_ad(case):
+    scene = load_scene(case["scene"]).with_model(modes=case["modes"])
+    models = [build_model(scene)]
+    if case.get("robust"):
+        models.append(build_model(scene.replace("arm.EI", 1.1 * scene.arm.EI)))
+    tr = Transcription(tuple(models), Options(**case["opts"], compiled=False))
+    ref = _reference(tr)
+    rng = np.random.default_rng(1)
+    x = rng.uniform(-1, 1, tr.n_var)
+    p = np.abs(rng.uniform(0.5, 2.0, tr.n_par))
+    lam_f, lam_g = 0.7, rng.uniform(-1, 1, ref.size1_in(3))
+    f, g, grad_f, jac, hess, grad_x, grad_p = ref(x, p, lam_f, lam_g)
+    for name in ("ipopt", "fatrop"):
+        fns = tr.derivatives[name]
+        g1, J = fns["nlp_jac_g"](x, p)
+        _close(g1, g)
+        _close(J, jac)
+        f2, g2, gx, gp = fns["nlp_grad"](x, p, lam_f, lam_g)
+        _close(f2, f)
+        _close(gx, grad_x)
+        _close(gp, grad_p)
+    ipopt, fatrop = tr.derivatives["ipopt"], tr.derivatives["fatrop"]
+    f3, gf = ipopt["nlp_grad_f"](x, p)
+    _close(f3, f)
+    _close(gf, grad_f)
+    _close(fatrop["nlp_grad_f"](x, p), grad_f)
+    _close(ipopt["nlp_hess_l"](x, p, lam_f, lam_g), ca.triu(ca.DM(hess)))
+    gx2, H = fatrop["nlp_hess_l"](x, p, lam_f, lam_g)
+    _close(gx2, grad_x)
+    _close(H, hess)
+
+
+def test_compiled_stage_functions_equal_the_virtual_machine():
+    """The compiled C (model.compiled) evaluates the same stage derivatives as CasADi's virtual machine."""
+    scene = load_scene("em-Ke0.2").with_model(modes=1)
+    opts = dict(K=3, degree=1, scheme="legendre")
+    vm = Transcription((build_model(scene),), Options(**opts, compiled=False))
+    cc = Transcription((build_model(scene),), Options(**opts, compiled=True))
+    rng = np.random.default_rng(2)
+    x, p = rng.uniform(-1, 1, vm.n_var), rng.uniform(0.5, 2.0, vm.n_par)
+    lam_g = rng.uniform(-1, 1, vm.derivatives["fatrop"]["nlp_jac_g"].size1_out(0))
+    for name in ("nlp_jac_g", "nlp_grad_f"):
+        for a, b in zip(cc.derivatives["ipopt"][name](x, p), vm.derivatives["ipopt"][name](x, p)):
+            _close(a, b)
+    for a, b in zip(cc.derivatives["fatrop"]["nlp_hess_l"](x, p, 0.3, lam_g),
+                    vm.derivatives["fatrop"]["nlp_hess_l"](x, p, 0.3, lam_g)):
+        _close(a, b)
