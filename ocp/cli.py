@@ -166,7 +166,8 @@ def _cmd_slew(args) -> int:
     imax = scene.limits.imax if args.imax is None else args.imax
     scene, _ = _resolved(scene, theta_T, T)
     result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, scheme=args.scheme,
-                          solver=args.solver, robust=_parse_robust(args.robust), hold=args.hold)
+                          solver=args.solver, robust=_parse_robust(args.robust), hold=args.hold,
+                          compiled={"auto": "auto", "yes": True, "no": False}[args.compile])
     comparison = compare_slews(scene, theta_T, T, vmax, imax, result)
     out = comparison.write(args.out)
     print(comparison.table())
@@ -228,6 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")
     sl.add_argument("--solver", choices=("fatrop", "ipopt"), default="fatrop",
                     help="NLP solver (default fatrop; Ipopt takes over when fatrop fails or passes 300 s)")
+    sl.add_argument("--compile", choices=("auto", "yes", "no"), default="auto",
+                    help="compile the NLP's derivatives to C: yes (once per model structure, cached; then solves "
+                         "are ~5x faster), no, or auto (when cached or quick to compile; default)")
     sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
     sl.set_defaults(func=_cmd_slew)
     add_study_parser(sub)

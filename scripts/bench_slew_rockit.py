@@ -4,8 +4,10 @@ The case of the issue: em-Ke0.2 with 2 modes (inductance kept), pi/4 in 2.2 s, v
 collocation degree 3 on ``optimal_slew``'s default scheme. flexarm is ``ocp.slew.optimal_slew`` (no
 verification, no refinement, no fatrop time cap) and its time is ``SlewResult.solve_time_s`` (the NLP solve);
 rockit is ``scripts/_rockit_slew.py`` (the same OCP, scaling and initial guess) and its time is the wall time
-of ``ocp.solve()``. Each solver is built once (not timed with the solves: "build s" is the transcription and
-the NLP solver's construction (flexarm's two rows share one cached transcription: the Ipopt row's build is its
+of ``ocp.solve()``. flexarm runs twice: its stage derivatives compiled to C (``compiled=True``; on a cold
+cache the compile is part of "build s") and in CasADi's virtual machine ("(VM)", ``compiled=False``). Each
+solver is built once (not timed with the solves: "build s" is the transcription and the NLP solver's
+construction (two flexarm rows of one evaluation share one cached transcription: the Ipopt row's build is its
 solver only), "first s" the first, warm-up solve, which for rockit also creates the solver),
 then solved ``--repeats`` times from the same initial guess; "solve s" is the median. A solver that fails is
 reported with its error, not hidden. The optimum check compares every objective and the voltage at the knots
@@ -55,17 +57,18 @@ ROCKIT = version("rockit-meco")   # rockit.__version__ is stale (0.2.2) in the 0
 CASE = {"scene": "em-Ke0.2", "modes": 2, "theta_T": math.pi / 4, "T": 2.2, "vmax": 24.0, "imax": 10.0}
 
 
-def _flexarm(scene, solver: str, K: int, degree: int, scheme: str, repeats: int) -> dict:
+def _flexarm(scene, solver: str, K: int, degree: int, scheme: str, repeats: int, compiled: bool) -> dict:
     """Build flexarm's transcription and ``solver`` once, then time ``repeats`` solves of the case."""
     start = time.perf_counter()
-    tr = transcribe(build_model(scene), Options(K=K, degree=degree, scheme=scheme, hold="linear"))
+    tr = transcribe(build_model(scene), Options(K=K, degree=degree, scheme=scheme, hold="linear",
+                                                compiled=compiled))
     tr.solver(solver)
     build = time.perf_counter() - start
     runs = []
     for _ in range(repeats + 1):
         runs.append(optimal_slew(scene, CASE["theta_T"], CASE["T"], CASE["vmax"], CASE["imax"], K=K,
                                  degree=degree, scheme=scheme, solver=solver, verify_result=False, refine=False,
-                                 raise_infeasible=False, fatrop_time_cap=None))
+                                 raise_infeasible=False, fatrop_time_cap=None, compiled=compiled))
     last = runs[-1]
     return {"build_s": build, "first_s": runs[0].solve_time_s,
             "solve_s": [r.solve_time_s for r in runs[1:]], "iterations": last.iterations,
@@ -110,8 +113,10 @@ def main() -> int:
     print(f"# {CASE['scene']}, {CASE['modes']} modes, {math.degrees(CASE['theta_T']):g} deg in {CASE['T']:g} s, "
           f"vmax {CASE['vmax']:g} V, imax {CASE['imax']:g} A, K = {K}, degree {d}, {sch}; median of {n} solves")
     rows = {
-        "flexarm fatrop": _flexarm(scene, "fatrop", K, d, sch, n),
-        "flexarm ipopt": _flexarm(scene, "ipopt", K, d, sch, n),
+        "flexarm fatrop": _flexarm(scene, "fatrop", K, d, sch, n, compiled=True),
+        "flexarm ipopt": _flexarm(scene, "ipopt", K, d, sch, n, compiled=True),
+        "flexarm fatrop (VM)": _flexarm(scene, "fatrop", K, d, sch, n, compiled=False),
+        "flexarm ipopt (VM)": _flexarm(scene, "ipopt", K, d, sch, n, compiled=False),
         "rockit ipopt": _rockit(scene, "ipopt", K, d, sch, n),
     }
     if args.rockit_fatrop:
@@ -136,6 +141,7 @@ def main() -> int:
               f"| {r['status']} |")
     ratios = {}
     for num, den in (("flexarm ipopt", "flexarm fatrop"), ("rockit ipopt", "flexarm fatrop"),
+                     ("flexarm fatrop (VM)", "flexarm fatrop"), ("rockit ipopt", "flexarm fatrop (VM)"),
                      ("rockit fatrop", "flexarm fatrop"), ("rockit ipopt", "flexarm ipopt")):
         if "solve_median_s" in rows.get(num, {}) and "solve_median_s" in rows[den]:
             ratios[f"{num} / {den}"] = rows[num]["solve_median_s"] / rows[den]["solve_median_s"]
