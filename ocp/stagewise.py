@@ -6,6 +6,10 @@ of a solve. Here the derivatives are taken once, symbolically, of ONE stage (SX)
 and placed into the NLP's sparse Jacobian and Hessian by a fixed permutation of their nonzeros. Compiled to C
 (``model.compiled``, cached on disk) the stage derivatives cost ~8 ms for all K stages together.
 
+Compiling (gcc -O1) takes ~10k instructions of generated code a second here: em-Ke0.2, degree 3, the stage
+Functions of 1 / 2 / 3 modes total 0.11M / 0.23M / 0.69M instructions, 12-26 s / 15-40 s / ~2 min. That is more
+than the solves of one slew save, so ``compiled="auto"`` only uses a library already cached.
+
 Layout (see ``ocp.collocation``): variables ``x = [z_0, w_0, z_1, w_1, ..., z_K]``, constraints
 ``g = [g_0, ..., g_{K-1}, g_K]``; stage k's Function ``stage(z_k, w_k, z_{k+1}, P) -> (g_k, L_k)`` and the
 terminal ``terminal(z_K, P) -> (g_K, L_K, ...)``; objective ``f = sum_k L_k + L_K``.
@@ -19,13 +23,6 @@ import casadi as ca
 import numpy as np
 
 from model.compiled import compiled_functions, compiler, library_path
-
-AUTO_COMPILE_MAX_INSTRUCTIONS = 150_000
-"""``compiled="auto"`` uses the compiled stage Functions when their library is already in the disk cache, and
-compiles them first only when their virtual-machine instructions total at most this (a few seconds of gcc -O1;
-a 2-mode em-Ke0.2 stage is ~0.5M instructions, 15-40 s, a 3-mode one ~1.8M, ~2 min: longer than the solves of
-one slew, which the virtual machine does in 1-10 s). Ask for ``compiled=True`` for many solves of one structure
-(studies do)."""
 
 
 def _nonzeros(M: ca.SX) -> ca.SX:
@@ -55,8 +52,8 @@ def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: b
     NLP derivative Functions under the names and signatures that solver's CasADi interface asks for, to be
     passed as the nlpsol option ``cache`` (see the module docstring), and whether the stage Functions are
     compiled: ``compiled`` True evaluates them as compiled C code (the first build per structure compiles, then
-    the library is cached on disk), False in CasADi's virtual machine, "auto" as AUTO_COMPILE_MAX_INSTRUCTIONS
-    says."""
+    the library is cached on disk), False in CasADi's virtual machine, "auto"
+    compiled when the library is already cached (by an earlier ``compiled=True``), else the virtual machine."""
     nz, nw, n_par = stage.size1_in(0), stage.size1_in(1), stage.size1_in(3)
     z, w, zn, P = (ca.SX.sym("z", nz), ca.SX.sym("w", nw), ca.SX.sym("zn", nz), ca.SX.sym("P", n_par))
     g, L = stage(z, w, zn, P)
@@ -84,9 +81,8 @@ def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: b
            ca.Function("term_jac", [z, P], [gK, LK, _nonzeros(JK), ca.gradient(LK, z)], opts),
            ca.Function("term_lag", [z, P, lamK, sigma],
                        [gK, LK, ca.gradient(lagK, z), ca.gradient(lagK, P), _nonzeros(HK)], opts))
-    if compiled == "auto":
-        compiled = compiler() is not None and (library_path(fns, flags).exists() or
-                                               sum(f.n_instructions() for f in fns) <= AUTO_COMPILE_MAX_INSTRUCTIONS)
+    if compiled == "auto":      # compiling costs more than the solves of one slew save: only use a cached library
+        compiled = compiler() is not None and library_path(fns, flags).exists()
     if compiled:
         fns = compiled_functions(fns, flags)
     f_val, f_jac, f_lag, t_val, t_jac, t_lag = fns
