@@ -71,16 +71,15 @@ def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: b
     lagK = sigma * LK + ca.dot(lamK, gK)
     JK, HK = ca.jacobian(gK, z), ca.hessian(lagK, z)[0]
 
-    opts = {"cse": True}
-    fns = (ca.Function("stage_val", [z, w, zn, P], [g, L], opts),
-           ca.Function("stage_jac", [z, w, zn, P], [g, L, _nonzeros(J_zw), _nonzeros(J_zn), ca.gradient(L, zw)],
-                       opts),
+    # no "cse" option: on a 3-mode stage it took 6 of the build's 7 s and changed neither solve nor compile time
+    fns = (ca.Function("stage_val", [z, w, zn, P], [g, L]),
+           ca.Function("stage_jac", [z, w, zn, P], [g, L, _nonzeros(J_zw), _nonzeros(J_zn), ca.gradient(L, zw)]),
            ca.Function("stage_lag", [z, w, zn, P, lam, sigma],
-                       [g, L, ca.gradient(lag, zw), ca.gradient(lag, zn), ca.gradient(lag, P), _nonzeros(H)], opts),
-           ca.Function("term_val", [z, P], [gK, LK], opts),
-           ca.Function("term_jac", [z, P], [gK, LK, _nonzeros(JK), ca.gradient(LK, z)], opts),
+                       [g, L, ca.gradient(lag, zw), ca.gradient(lag, zn), ca.gradient(lag, P), _nonzeros(H)]),
+           ca.Function("term_val", [z, P], [gK, LK]),
+           ca.Function("term_jac", [z, P], [gK, LK, _nonzeros(JK), ca.gradient(LK, z)]),
            ca.Function("term_lag", [z, P, lamK, sigma],
-                       [gK, LK, ca.gradient(lagK, z), ca.gradient(lagK, P), _nonzeros(HK)], opts))
+                       [gK, LK, ca.gradient(lagK, z), ca.gradient(lagK, P), _nonzeros(HK)]))
     if compiled == "auto":      # compiling costs more than the solves of one slew save: only use a cached library
         compiled = compiler() is not None and library_path(fns, flags).exists()
     if compiled:

@@ -25,7 +25,7 @@ import numpy as np
 
 from model.scene import load_scene
 from ocp.comparison import compare_slews
-from ocp.slew import baselines, minimum_time_slew, optimal_slew
+from ocp.slew import baselines, minimum_time_slew, optimal_slew, rigid_minimum_time
 from ocp.verify import high_fidelity, verify
 
 EM_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)
@@ -111,7 +111,9 @@ def minimum_time() -> dict:
     wall = time.perf_counter() - t0
     v = verify(scene, mt.signal, mt.T, theta_T)
     hv = verify(high_fidelity(scene), mt.signal, mt.T, theta_T)
-    return {"scene": name, "T_min": mt.T, "wall_s": wall, "iterations": mt.solution.iterations,
+    T_rigid = rigid_minimum_time(scene, theta_T, vmax, imax)
+    return {"scene": name, "T_min": mt.T, "T_rigid_min": T_rigid, "T_min_over_rigid_min": mt.T / T_rigid,
+            "wall_s": wall, "iterations": mt.solution.iterations,
             "residual_same": v.metrics.residual_amplitude, "residual_hifi": hv.metrics.residual_amplitude,
             "angle_error": v.metrics.angle_error_T, "peak_voltage": v.peak_voltage, "peak_current": v.peak_current}
 
