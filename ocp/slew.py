@@ -415,8 +415,12 @@ class MinimumTime:
 _RIGID_MIN_CACHE: dict = {}
 
 
-def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 60) -> float | None:
-    """Rigid-body minimum slew time [s] under the limits (collocation on the RIGID model); None without limits."""
+def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 400) -> float | None:
+    """Rigid-body minimum slew time [s] under the limits (collocation on the RIGID model); None without limits.
+
+    It converges as 1/K from above (the piecewise-linear voltage ramps the current up, over and down within an
+    interval each): em-Ke0.2, pi/4 at 24 V / 10 A: 1.777 s at K = 60, 1.746 (120), 1.730 (240), 1.7246 (400),
+    against 1.7159 s for the exact current-limited bang-bang (the voltage limit does not bind there)."""
     if vmax is None and imax is None:
         return None
     key = (scene, theta_T, vmax, imax, K)
@@ -429,11 +433,13 @@ def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 60) ->
 
 def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None = None, degree: int = 3,
                       scheme: str = "legendre", electrical: str = "auto", zero_vibration: bool = True,
-                      T_guess: float | None = None, solver: str = "fatrop") -> MinimumTime:
+                      T_guess: float | None = None, solver: str = "fatrop",
+                      compiled: bool | str = "auto") -> MinimumTime:
     """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
     vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: ``default_intervals`` at the
     cycloidal shortest time (the first mode alone was not enough: em-Ke0.2 at 24 V / 10 A reached T = 1.76 s
-    with 93 um re-simulated but 1.7 mm on the high-fidelity scene). Verify the result (``ocp.verify.verify``)."""
+    with 93 um re-simulated but 1.7 mm on the high-fidelity scene). ``compiled`` as in ``optimal_slew``.
+    Verify the result (``ocp.verify.verify``)."""
     vmax, imax = _limits(scene, vmax, imax)
     if vmax is None and imax is None:
         raise InputError("a minimum-time slew needs vmax or imax")
@@ -443,7 +449,8 @@ def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None
         K = default_intervals(scene, T_guess, degree, scheme)
     opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
     model = build_model(opt_scene)
-    tr = transcribe(model, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True))
+    tr = transcribe(model, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True,
+                                   compiled=compiled))
     ref = rigid_reference((model,), theta_T, T_guess, tr, vmax, imax)
     guess = tr.pack_guess(ref["xk"], ref["xc"], ref["u"], T_guess=1.0)
     w = {"vib": 1e4 if zero_vibration else 0.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}

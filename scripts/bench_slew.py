@@ -58,8 +58,10 @@ def hard_cases() -> list[dict]:
 
 
 def transcription_axis(Ks=(60, 120, 240), degrees=(3, 5)) -> list[dict]:
-    """em-Ke0.2 with 2 modes: scheme x degree x K x solver, each solved once without refinement; the solve time,
-    iterations and the re-simulated residual of the exported voltage (same scene) as a fraction of rigid."""
+    """em-Ke0.2 with 2 modes: scheme x degree x K x solver, each solved once without refinement; the solve time
+    (stage derivatives in the virtual machine for all, so that the times compare; compiled, see
+    bench_slew_rockit.py), iterations and the re-simulated residual of the exported voltage (same scene) as a
+    fraction of rigid."""
     name, theta_T, T, vmax, imax = EM_CASE
     scene = load_scene(name).with_model(modes=2)
     rigid = verify(scene, baselines(scene, theta_T, T, vmax, imax)["rigid"].signal, T, theta_T)
@@ -72,7 +74,7 @@ def transcription_axis(Ks=(60, 120, 240), degrees=(3, 5)) -> list[dict]:
                     try:
                         res = optimal_slew(scene, theta_T, T, vmax, imax, K=K, degree=degree, scheme=scheme,
                                            solver=solver, refine=False, verify_result=False,
-                                           fatrop_time_cap=None, raise_infeasible=False)
+                                           fatrop_time_cap=None, raise_infeasible=False, compiled=False)
                         v = verify(scene, res.signal, T, theta_T)
                         row.update(solve_s=res.solve_time_s, iterations=res.iterations, status=res.status,
                                    used=res.solver, fraction=v.metrics.residual_amplitude

@@ -32,6 +32,18 @@ def test_rigid_minimum_time_is_below_the_cycloidal_shortest():
     assert 0.5 * t_cyc < t_rigid < t_cyc
 
 
+def test_rigid_minimum_time_approaches_the_bang_bang_bound():
+    """em-Ke0.2 at 24 V / 10 A is current-limited (the voltage stays below 24 V): the exact optimum is the
+    bang-bang torque k_t i_max, T* = 2 sqrt(theta_T J_tot / (k_t i_max)) = 1.716 s (friction B = 0.0067 N m s
+    adds 2e-5 s). The collocation (piecewise-linear voltage, current state) converges to it from above as 1/K:
+    within 1 % at the default K = 400 (0.5 % measured; 3.6 % at K = 60)."""
+    scene = load_scene("em-Ke0.2")
+    m = scene.motor
+    t_bang = 2 * math.sqrt(math.pi / 4 * scene.inertia_total / (m.gear_ratio * m.efficiency * m.K_m * 10.0))
+    t_rigid = rigid_minimum_time(scene, math.pi / 4, 24.0, 10.0)
+    assert t_bang <= t_rigid <= 1.01 * t_bang
+
+
 def test_baselines_report_broken_limits():
     """At 2 s the cycloidal design needs 11.6 A > 10 A: computed and marked within_limits False."""
     b = baselines(load_scene("em-Ke0.2"), math.pi / 4, 2.0, 24.0, 10.0)
