@@ -45,7 +45,7 @@ Objective (dimensionless, documented weights)::
   + w_time * T / T_ref                        (free time only)
 
 Solvers: Ipopt (MUMPS) and fatrop (structure detection ``auto`` with the ``equality`` flags, stage layout as
-above). ``Transcription.solve`` raises ``model.errors.SolverFailed`` on any unsuccessful return.
+above), both given the NLP's derivatives built stage by stage (``ocp.stagewise``; optionally compiled). ``Transcription.solve`` raises ``model.errors.SolverFailed`` on any unsuccessful return.
 """
 
 from __future__ import annotations
@@ -289,7 +289,8 @@ class Transcription:
                                     ["g", "L", "E"], {"cse": True})
         # the NLP, stage by stage, with stage-wise (optionally compiled) derivatives
         K = self.K
-        self.nlp, self.derivatives, self.compiled = stagewise_nlp(self.stage, self.terminal, K, compiled=o.compiled)
+        self.nlp, self.derivatives, self.compiled = stagewise_nlp(self.stage, self.terminal, K,
+                                                                  compiled=o.compiled)
         rows = np.r_[np.ones(self.n_gap + self.n_coll, bool), np.zeros(self.n_path, bool)]
         self.equality = np.r_[np.tile(rows, K), np.zeros(self.n_term, bool)].tolist()
         self.n_var = K * (nz + self.nw) + nz
@@ -308,18 +309,17 @@ class Transcription:
         """The nlpsol of this transcription for ``name`` ("ipopt" or "fatrop"), cached per options."""
         key = (name, repr(sorted((options or {}).items())))
         if key not in self._solvers:
-            opts = {"print_time": False, "expand": False, "calc_lam_p": False,
-                    "cache": self.derivatives[name] if name in self.derivatives else {}}
+            if name not in self.derivatives:
+                raise InputError(f"solver = {name!r}: must be ipopt or fatrop")
+            opts = {"print_time": False, "expand": False, "cache": self.derivatives[name]}
             if name == "ipopt":
                 ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps"}
                 ipopt.update(options or {})
                 opts["ipopt"] = ipopt
-            elif name == "fatrop":
+            else:
                 fat = {"print_level": 0, "tol": 1e-8, "max_iter": 500}
                 fat.update(options or {})
                 opts.update({"structure_detection": "auto", "equality": self.equality, "fatrop": fat})
-            else:
-                raise InputError(f"solver = {name!r}: must be ipopt or fatrop")
             self._solvers[key] = ca.nlpsol(f"slew_{name}", name, self.nlp, opts)
         return self._solvers[key]
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import casadi as ca
 
+from model.compiled import compiler
 from model.dynamics import build_model
 from model.scene import load_scene
 from ocp.collocation import Options, Transcription
@@ -78,6 +79,7 @@ def test_stagewise_derivatives_equal_casadi_ad(case):
     _close(H, hess)
 
 
+@pytest.mark.skipif(compiler() is None, reason="no C compiler for the compiled stage Functions")
 def test_compiled_stage_functions_equal_the_virtual_machine():
     """The compiled C (model.compiled) evaluates the same stage derivatives as CasADi's virtual machine."""
     scene = load_scene("em-Ke0.2").with_model(modes=1)
