@@ -289,8 +289,7 @@ class Transcription:
                                     ["g", "L", "E"], {"cse": True})
         # the NLP, stage by stage, with stage-wise (optionally compiled) derivatives
         K = self.K
-        self.nlp, self.derivatives, self.compiled = stagewise_nlp(self.stage, self.terminal, K,
-                                                                  compiled=o.compiled)
+        self.nlp, self.derivatives = stagewise_nlp(self.stage, self.terminal, K, compiled=o.compiled)
         rows = np.r_[np.ones(self.n_gap + self.n_coll, bool), np.zeros(self.n_path, bool)]
         self.equality = np.r_[np.tile(rows, K), np.zeros(self.n_term, bool)].tolist()
         self.n_var = K * (nz + self.nw) + nz

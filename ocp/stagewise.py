@@ -47,13 +47,13 @@ def _assemble(nrow: int, ncol: int, rows: np.ndarray, cols: np.ndarray, values: 
 
 
 def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: bool | str = "auto",
-                  flags: tuple[str, ...] = ("-O1",)) -> tuple[dict, dict, bool]:
+                  flags: tuple[str, ...] = ("-O1",)) -> tuple[dict, dict]:
     """(nlp, functions): the NLP dict (x, p, f, g) for ``ca.nlpsol`` and, per solver ("ipopt", "fatrop"), the
     NLP derivative Functions under the names and signatures that solver's CasADi interface asks for, to be
-    passed as the nlpsol option ``cache`` (see the module docstring), and whether the stage Functions are
-    compiled: ``compiled`` True evaluates them as compiled C code (the first build per structure compiles, then
-    the library is cached on disk), False in CasADi's virtual machine, "auto"
-    compiled when the library is already cached (by an earlier ``compiled=True``), else the virtual machine."""
+    passed as the nlpsol option ``cache`` (see the module docstring). ``compiled``: True evaluates the stage
+    Functions as compiled C code (the first build per structure compiles, then the library is cached on disk),
+    False in CasADi's virtual machine, "auto" compiled when the library is already cached (by an earlier
+    ``compiled=True``), else the virtual machine."""
     nz, nw, n_par = stage.size1_in(0), stage.size1_in(1), stage.size1_in(3)
     z, w, zn, P = (ca.SX.sym("z", nz), ca.SX.sym("w", nw), ca.SX.sym("zn", nz), ca.SX.sym("P", n_par))
     g, L = stage(z, w, zn, P)
@@ -131,11 +131,12 @@ def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: b
     nlp_jac_g = ca.Function("nlp_jac_g", xp[0], [g1, jac], xp[1], ["g", "jac_g_x"])
     functions = {
         "ipopt": {"nlp_grad": nlp_grad, "nlp_jac_g": nlp_jac_g,
-                  "nlp_grad_f": ca.Function("nlp_grad_f", xp[0], [ca.sum2(L1) + LK1, grad_f], xp[1], ["f", "grad_f_x"]),
+                  "nlp_grad_f": ca.Function("nlp_grad_f", xp[0], [ca.sum2(L1) + LK1, grad_f], xp[1],
+                                            ["f", "grad_f_x"]),
                   "nlp_hess_l": ca.Function("nlp_hess_l", xpl[0], [hess_triu], xpl[1], ["triu_hess_gamma_x_x"])},
         "fatrop": {"nlp_grad": nlp_grad, "nlp_jac_g": nlp_jac_g,
                    "nlp_grad_f": ca.Function("nlp_grad_f", xp[0], [grad_f], xp[1], ["grad_f_x"]),
                    "nlp_hess_l": ca.Function("nlp_hess_l", xpl[0], [grad_x, hess], xpl[1],
                                              ["grad_gamma_x", "hess_gamma_x_x"])},
     }
-    return nlp, functions, bool(compiled)
+    return nlp, functions
