@@ -43,7 +43,7 @@ Tasks (each verified by simulation on the case's own scene over [0, t_end], the 
 * ``zv``, ``zvd``, ``ei``: the cycloid shaped (``ocp.shaping``) for the first coupled mode
   (``model.analysis.coupled_frequencies``), same total time T;
 * ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s] and final
-  number of intervals K; a study of COMPILE_MIN_CASES cases or more compiles the NLP's stage derivatives.
+  number of intervals K; a study of OPTIMAL_COMPILE_MIN_CASES cases or more compiles the NLP's stage derivatives.
 
 When every task is one of BATCH_TASKS (its signal is designed before it is simulated) and the method is adaptive,
 the cases of one model structure are simulated in batches of up to ``model.batch.BATCH_SIZE`` (per task one
@@ -93,10 +93,10 @@ SWEEP_KINDS = ("grid", "random", "lhs")
 TASK_METRICS = ("residual_amplitude", "residual_frequency_hz", "current_peak_hz", "peak_current", "peak_voltage",
                 "angle_error", "final_angle_error", "within_limits", "wall_time_s")
 OPTIMAL_METRICS = ("status", "iterations", "solve_time_s", "K")
-COMPILE_MIN_CASES = 20
+OPTIMAL_COMPILE_MIN_CASES = 20
 """From this many cases on, the optimal task compiles the NLP's stage derivatives (``optimal_slew(compiled=True)``,
 once per model structure, cached on disk) unless the study's [optimal] table says otherwise: 15-40 s of compiling
-(2 modes) against ~1 s saved a solve."""
+(2 modes) against ~1 s saved a solve. (Not COMPILE_MIN_CASES below: that one is for simulations.)"""
 SIMULATE_DEFAULTS = {"rtol": 1e-6, "atol": 1e-8, "method": "adams", "compiled": "auto", "output_dt": 2e-3,
                      "design_dt": 1e-3}
 COMPILE_MIN_CASES = 40
@@ -450,13 +450,20 @@ def _design_signal(study: Study, scene: Scene, task: str, f1_hz: float | None):
     return rigid_design(scene, _design_profile(study, scene, task, f1_hz), dt=study.simulate["design_dt"]).signal
 
 
+def optimal_compile_mode(study: Study) -> bool | str:
+    """``optimal_slew``'s ``compiled`` for the study's optimal task (its [optimal] table may override it): True
+    from OPTIMAL_COMPILE_MIN_CASES cases on when a C compiler exists, else "auto" (a cached library only)."""
+    from model.compiled import compiler
+    return True if study.n_cases >= OPTIMAL_COMPILE_MIN_CASES and compiler() is not None else "auto"
+
+
 def run_task(study: Study, scene: Scene, task: str, f1_hz: float | None, compiled: bool) -> dict:
     """One task on one scene: the design, its verification, the metrics (raises FlexarmError on failure)."""
     start = time.perf_counter()
     out = {}
     if task == "optimal":
         from ocp.slew import optimal_slew   # imported when used: it loads the transcription machinery
-        kw = {"compiled": True if study.n_cases >= COMPILE_MIN_CASES else "auto", **study.optimal}
+        kw = {"compiled": optimal_compile_mode(study), **study.optimal}
         res = optimal_slew(scene, study.theta_T, study.T, study.vmax, study.imax, **kw)
         signal = res.signal
         out.update(status=res.status, iterations=res.iterations, solve_time_s=res.total_solve_time_s, K=res.K)

@@ -272,6 +272,25 @@ def test_optimal_task_records_solver_status_and_verification(tmp_path):
     assert float(row["optimal.residual_amplitude"]) < 0.2 * float(row["rigid.residual_amplitude"])
 
 
+
+def test_optimal_task_compiles_from_its_own_case_threshold(tmp_path, monkeypatch):
+    """The optimal task's threshold (20 cases) is its own, not the simulations' (40): a 20-case study compiles
+    the NLP's stage derivatives when a C compiler exists, a 19-case one uses only a cached library."""
+    assert st.OPTIMAL_COMPILE_MIN_CASES == 20 < st.COMPILE_MIN_CASES
+
+    def study_of(n):
+        values = ", ".join(str(60.0 + i) for i in range(n))
+        study = st.load_study(write(tmp_path, f'[sweep.params]\n"arm.EI" = [{values}]\n[tasks]\nrun = ["optimal"]\n'))
+        assert study.n_cases == n
+        return study
+
+    monkeypatch.setattr("model.compiled.compiler", lambda: "cc")
+    assert st.optimal_compile_mode(study_of(20)) is True
+    assert st.optimal_compile_mode(study_of(19)) == "auto"
+    monkeypatch.setattr("model.compiled.compiler", lambda: None)
+    assert st.optimal_compile_mode(study_of(20)) == "auto"
+
+
 def test_progress_line_shows_done_failures_and_time_left():
     buf = io.StringIO()
     bar = Progress(4, skipped=2, stream=buf)
