@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from model.scene import load_scene, scene_to_toml
 from ocp.cli import main
 
 
@@ -17,7 +18,11 @@ def test_impossible_slew_exits_nonzero_with_one_line(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
-    code = main(["slew", "lab-link", "--angle-deg", "90", "--time", "0.6", "--K", "60", "--out", str(tmp_path)])
+    """The whole main job on a scene file: lab-link with 1 mode (its high-fidelity check then has 4 modes; the
+    preset's 3 + 3 cost 2 min here, and the residual targets on the 3-mode preset are test_slew's)."""
+    scene_file = tmp_path / "lab-link-1mode.toml"
+    scene_file.write_text(scene_to_toml(load_scene("lab-link").with_model(modes=1)))
+    code = main(["slew", str(scene_file), "--angle-deg", "90", "--time", "0.6", "--K", "60", "--out", str(tmp_path)])
     assert code == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     for name in ("rigid", "zv", "zvd", "ei", "optimal"):
