@@ -312,7 +312,12 @@ class Transcription:
                 raise InputError(f"solver = {name!r}: must be ipopt or fatrop")
             opts = {"print_time": False, "expand": False, "cache": self.derivatives[name]}
             if name == "ipopt":
-                ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps"}
+                # mumps_pivtol 1e-3 (Ipopt's default 1e-6 pivots for sparsity): with the default, MUMPS's inertia
+                # count on these KKT systems was unreliable, Ipopt regularised the Hessian by ~1e-4 at every
+                # iteration and crept (em-Ke0.2 3 modes K = 100: 300 iterations without converging; lab-link 73);
+                # pivoting for stability solves every case of scripts/bench_solvers_presets.py in 4-19 iterations
+                ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps",
+                         "mumps_pivtol": 1e-3}
                 ipopt.update(options or {})
                 opts["ipopt"] = ipopt
             else:
