@@ -126,6 +126,14 @@ def intervals_for(omegas, T: float, degree: int, scheme: str, phase_tol: float =
     return next((K for K in range(K_min, K_max + 1, 10) if resolved(K)), K_max)
 
 
+IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps",
+                 "mumps_pivtol": 1e-3}
+"""Ipopt's options for the slew NLP. mumps_pivtol 1e-3 (Ipopt's default 1e-6 pivots for sparsity): with the
+default, MUMPS's inertia count on these KKT systems was unreliable, Ipopt regularised the Hessian by ~1e-4 at
+every iteration and crept (em-Ke0.2, 3 modes, 45 deg in 4 s: not converged in 240 s; lab-link 73 iterations);
+pivoting for stability solves every case of scripts/bench_solvers_presets.py in 3-17 iterations."""
+
+
 @dataclass(frozen=True)
 class Options:
     """Structure options of a transcription (part of the cache key)."""
@@ -312,13 +320,7 @@ class Transcription:
                 raise InputError(f"solver = {name!r}: must be ipopt or fatrop")
             opts = {"print_time": False, "expand": False, "cache": self.derivatives[name]}
             if name == "ipopt":
-                # mumps_pivtol 1e-3 (Ipopt's default 1e-6 pivots for sparsity): with the default, MUMPS's inertia
-                # count on these KKT systems was unreliable, Ipopt regularised the Hessian by ~1e-4 at every
-                # iteration and crept (em-Ke0.2 3 modes K = 100: 300 iterations without converging; lab-link 73);
-                # pivoting for stability solves every case of scripts/bench_solvers_presets.py in 4-19 iterations
-                ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps",
-                         "mumps_pivtol": 1e-3}
-                ipopt.update(options or {})
+                ipopt = {**IPOPT_OPTIONS, **(options or {})}
                 opts["ipopt"] = ipopt
             else:
                 fat = {"print_level": 0, "tol": 1e-8, "max_iter": 500}

@@ -40,7 +40,7 @@ import rockit
 
 from model.dynamics import build_model
 from model.scene import Scene
-from ocp.collocation import FIXED_TIME_OBJECTIVE_SCALE, collocation_tables
+from ocp.collocation import FIXED_TIME_OBJECTIVE_SCALE, IPOPT_OPTIONS, collocation_tables
 from ocp.slew import DEFAULT_WEIGHTS, rigid_reference
 
 SOLVERS = ("ipopt", "fatrop")
@@ -152,8 +152,7 @@ def rockit_slew(scene: Scene, theta_T: float, T: float, vmax: float, imax: float
     ocp.set_initial(s, np.diff(u))
 
     if solver == "ipopt":
-        opts = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps",
-                **(solver_options or {})}
+        opts = {**IPOPT_OPTIONS, **(solver_options or {})}     # the same Ipopt settings as flexarm's
         ocp.solver("ipopt", {"print_time": False, "expand": True, "ipopt": opts})
     else:
         opts = {"print_level": 0, "tol": 1e-8, "max_iter": 500, **(solver_options or {})}
