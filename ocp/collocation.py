@@ -452,7 +452,8 @@ class Transcription:
         start = time.perf_counter()
         if solver == "fatrop":
             fatrop = self.solver("fatrop", solver_options)
-            out = _run(fatrop, args) if time_cap is None else _run_capped(fatrop, args, time_cap)
+            out = (_run(fatrop, args) if time_cap is None
+                   else call_with_time_cap(lambda: _run(fatrop, args), time_cap))
             if out is None:
                 note = f"fatrop stopped at the {time_cap:g} s time cap; solved by Ipopt instead"
             elif not out["success"]:
@@ -518,16 +519,12 @@ def _run(S: ca.Function, args: dict) -> dict:
             "f": float(res["f"])}
 
 
-def _child(S, args, conn):
-    conn.send(_run(S, args))
-    conn.close()
-
-
-def _run_capped(S: ca.Function, args: dict, cap: float) -> dict | None:
-    """Run the solver in a forked child process; None if it did not finish within ``cap`` seconds."""
+def call_with_time_cap(fn, cap: float):
+    """``fn()`` run in a forked child process (the fork shares fn's state, nothing is pickled but the result);
+    None if it did not finish within ``cap`` [s] of wall time (the child is then killed)."""
     ctx = multiprocessing.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(S, args, child), daemon=True)
+    proc = ctx.Process(target=lambda: child.send(fn()), daemon=True)
     proc.start()
     child.close()
     out = parent.recv() if parent.poll(cap) else None

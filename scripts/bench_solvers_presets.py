@@ -16,13 +16,13 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import time
 from pathlib import Path
 
 from bench_modal_convergence import DEFAULT, MANOEUVRES
 from model.errors import SolverFailed
 from model.scene import load_scene, preset_names
+from ocp.collocation import call_with_time_cap
 from ocp.slew import optimal_slew
 
 HARD_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)
@@ -36,38 +36,30 @@ def cases(presets: list[str]) -> list[tuple]:
 
 
 def solve_row(name: str, theta_T: float, T: float, vmax, imax, solver: str, cap: float) -> dict:
-    """One solve in a forked child process, stopped after ``cap`` seconds."""
-    parent, child = multiprocessing.get_context("fork").Pipe(duplex=False)
-    proc = multiprocessing.get_context("fork").Process(
-        target=lambda: child.send(_solve(name, theta_T, T, vmax, imax, solver)), daemon=True)
+    """One solve in a forked child process, stopped after ``cap`` seconds of wall time."""
+    row = {"scene": name, "angle_deg": math.degrees(theta_T), "T": T, "vmax": vmax, "imax": imax, "solver": solver}
     start = time.perf_counter()
-    proc.start()
-    row = parent.recv() if parent.poll(cap) else None
-    proc.kill()
-    proc.join()
-    if row is None:
-        row = {"scene": name, "angle_deg": math.degrees(theta_T), "T": T, "vmax": vmax, "imax": imax,
-               "solver": solver, "converged": False, "status": f"stopped at the {cap:g} s cap", "iterations": None,
-               "wall_s": time.perf_counter() - start}
+    out = call_with_time_cap(lambda: _solve(load_scene(name), theta_T, T, vmax, imax, solver), cap)
+    row.update(out or {"converged": False, "status": f"stopped at the {cap:g} s cap", "iterations": None})
+    row["wall_s"] = time.perf_counter() - start
     return row
 
 
-def _solve(name: str, theta_T: float, T: float, vmax, imax, solver: str) -> dict:
-    scene = load_scene(name)
-    row = {"scene": name, "angle_deg": math.degrees(theta_T), "T": T, "vmax": vmax, "imax": imax,
-           "solver": solver, "modes": scene.model.modes}
-    start = time.perf_counter()
+def _solve(scene, theta_T: float, T: float, vmax, imax, solver: str) -> dict:
     try:
         res = optimal_slew(scene, theta_T, T, vmax, imax, solver=solver, verify_result=False,
                            compiled=False, fatrop_time_cap=None)
     except SolverFailed as exc:
-        row.update(converged=False, status=str(exc.status), iterations=exc.iterations, message=str(exc))
-    else:
-        own = res.solver == solver
-        row.update(converged=own, status=res.status if own else res.note, iterations=res.iterations,
-                   K=res.K, solve_s=res.solve_time_s)
-    row["wall_s"] = time.perf_counter() - start
-    return row
+        return {"converged": False, "status": str(exc.status), "iterations": exc.iterations, "message": str(exc)}
+    own = res.solver == solver
+    return {"converged": own, "status": res.status if own else res.note, "iterations": res.iterations,
+            "K": res.K, "solve_s": res.solve_time_s, "modes": scene.model.modes}
+
+
+def _cell(row: dict) -> str:
+    if row["converged"]:
+        return f"{row['solve_s']:.3g} / {row['iterations']} ({row['status']})"
+    return f"not converged: {row['status']}" + (f", {row['iterations']} it" if row["iterations"] else "")
 
 
 def main() -> None:
@@ -83,11 +75,9 @@ def main() -> None:
             print(json.dumps(rows[-1], default=float), flush=True)
     print("\n| scene | slew | K | fatrop: s / iterations | Ipopt: s / iterations |\n|---|---|---|---|---|")
     for f, i in zip(rows[::2], rows[1::2]):
-        cell = (lambda r: f"{r['solve_s']:.3g} / {r['iterations']} ({r['status']})" if r["converged"]
-                else f"not converged: {r['status']}" + (f", {r['iterations']} it" if r["iterations"] else ""))
         limits = f" at {f['vmax']:g} V / {f['imax']:g} A" if f["vmax"] else ""
         print(f"| {f['scene']} | {f['angle_deg']:g} deg in {f['T']:g} s{limits} | {f.get('K', '-')} | "
-              f"{cell(f)} | {cell(i)} |")
+              f"{_cell(f)} | {_cell(i)} |")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1, default=float))
 

@@ -104,7 +104,8 @@ def test_ipopt_and_fatrop_reach_the_same_optimum_on_the_flexible_root():
     iteration and ran out of 300 iterations here. Both solvers must now converge fully (not 'acceptable') to the
     same optimum. Objective tolerance 1e-5 relative: the two solvers' converged objectives differed by 5.2e-7
     (both stop at tol 1e-8 on the dual infeasibility, not on the objective), while the 'acceptable' point that
-    Ipopt's adaptive barrier returned under the old pivoting was 2.3e-3 above the optimum: 1e-5 leaves 20x margin on the first, 230x on the second."""
+    Ipopt's adaptive barrier returned under the old pivoting was 2.3e-3 above the optimum: 1e-5 leaves 20x
+    margin on the first, 230x on the second."""
     scene = load_scene("em-Ke0.2").with_model(modes=3)
     runs = {solver: optimal_slew(scene, THETA_T, T, 24.0, 10.0, K=100, solver=solver, verify_result=False,
                                  compiled=False, fatrop_time_cap=None) for solver in ("ipopt", "fatrop")}

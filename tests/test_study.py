@@ -272,7 +272,6 @@ def test_optimal_task_records_solver_status_and_verification(tmp_path):
     assert float(row["optimal.residual_amplitude"]) < 0.2 * float(row["rigid.residual_amplitude"])
 
 
-
 def test_optimal_task_compiles_from_its_own_case_threshold(tmp_path, monkeypatch):
     """The optimal task's threshold (20 cases) is its own, not the simulations' (40): a 20-case study compiles
     the NLP's stage derivatives when a C compiler exists, a 19-case one uses only a cached library."""
