@@ -51,7 +51,11 @@ above), both given the NLP's derivatives built stage by stage (``ocp.stagewise``
 from __future__ import annotations
 
 import functools
-import multiprocessing
+import os
+import pickle
+import select
+import signal
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -438,8 +442,8 @@ class Transcription:
         [V or N m] and imax [A] (None: none), optional |theta_dot| [rad/s] and |tip| [m] bounds.
 
         ``solver``: "ipopt" or "fatrop"; fatrop with ``time_cap`` [s] runs in a forked process that is
-        stopped at the cap; when fatrop fails or is stopped, Ipopt solves from the same guess (the solution's
-        ``note`` says so).
+        stopped at the cap; when fatrop fails, is stopped or its process dies, Ipopt solves from the same guess
+        (the solution's ``note`` says which).
         Raises SolverFailed unless the solver reports success.
         """
         tip_scale = max(abs(tip_max), 1e-12) if tip_max else 1.0
@@ -452,10 +456,11 @@ class Transcription:
         start = time.perf_counter()
         if solver == "fatrop":
             fatrop = self.solver("fatrop", solver_options)
+            why = []
             out = (_run(fatrop, args) if time_cap is None
-                   else call_with_time_cap(lambda: _run(fatrop, args), time_cap))
+                   else call_with_time_cap(lambda: _run(fatrop, args), time_cap, on_stop=why.append))
             if out is None:
-                note = f"fatrop stopped at the {time_cap:g} s time cap; solved by Ipopt instead"
+                note = f"fatrop's process {why[0]}; solved by Ipopt instead"
             elif not out["success"]:
                 note = f"fatrop failed ({out['status']}); solved by Ipopt instead"
             if note:
@@ -519,19 +524,77 @@ def _run(S: ca.Function, args: dict) -> dict:
             "f": float(res["f"])}
 
 
-def call_with_time_cap(fn, cap: float):
-    """``fn()`` run in a forked child process (the fork shares fn's state, nothing is pickled but the result);
-    None if it did not finish within ``cap`` [s] of wall time (the child is then killed)."""
-    ctx = multiprocessing.get_context("fork")
-    parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=lambda: child.send(fn()), daemon=True)
-    proc.start()
-    child.close()
-    out = parent.recv() if parent.poll(cap) else None
-    if out is None:
-        proc.kill()
-    proc.join()
-    return out
+def call_with_time_cap(fn, cap: float, on_stop=None):
+    """``fn()`` run in a forked child process (the fork shares fn's state; only the result is pickled back, through
+    a pipe); an exception of ``fn`` is raised again here. None if the child did not return within ``cap`` [s] of
+    wall time (it is then killed) or died first (a signal, a non-zero exit): ``on_stop(reason)`` is then called
+    with "was stopped at the <cap> s time cap" or "died (signal N)" / "died (exit status N)".
+
+    Plain ``os.fork``, not ``multiprocessing``: it works in daemonic processes (Dask workers). The child is always
+    reaped, also when this call is interrupted. Forking a multi-threaded process (a Dask worker) could leave the
+    child waiting on a lock another thread held; the cap bounds that too."""
+    for stream in (sys.stdout, sys.stderr):      # else what is buffered is written by the child too
+        try:
+            stream.flush()
+        except Exception:  # noqa: BLE001 (a closed or odd stream must not stop the solve)
+            pass
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:                                 # the child: never returns
+        code = 1
+        try:
+            os.close(read_fd)
+            try:
+                payload = pickle.dumps((True, fn()))
+            except Exception as exc:  # noqa: BLE001 (raised again in the parent)
+                try:
+                    payload = pickle.dumps((False, exc))
+                    pickle.loads(payload)
+                except Exception:  # noqa: BLE001 (e.g. an __init__ taking other arguments than exc.args)
+                    payload = pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+            with open(write_fd, "wb") as pipe:
+                pipe.write(payload)
+            code = 0
+        finally:
+            for stream in (sys.stdout, sys.stderr):
+                try:
+                    stream.flush()
+                except Exception:  # noqa: BLE001
+                    pass
+            os._exit(code)
+    os.close(write_fd)
+    chunks, deadline, status = [], time.monotonic() + cap, None
+    try:
+        while True:                              # read until EOF (the child closed the pipe) or the deadline
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([read_fd], [], [], left)[0]:
+                os.kill(pid, signal.SIGKILL)
+                chunks = None
+                break
+            chunk = os.read(read_fd, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+        status = os.waitpid(pid, 0)[1]
+    finally:
+        os.close(read_fd)
+        if status is None:                       # interrupted: do not leave the child running or a zombie
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+    if chunks is None:
+        reason = f"was stopped at the {cap:g} s time cap"
+    elif os.WIFSIGNALED(status):
+        reason = f"died (signal {os.WTERMSIG(status)})"
+    elif os.WEXITSTATUS(status) != 0 or not chunks:
+        reason = f"died (exit status {os.WEXITSTATUS(status)})"
+    else:
+        ok, value = pickle.loads(b"".join(chunks))
+        if not ok:
+            raise value
+        return value
+    if on_stop is not None:
+        on_stop(reason)
+    return None
 
 
 @functools.lru_cache(maxsize=32)
