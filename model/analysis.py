@@ -1,8 +1,9 @@
-"""Derived figures of a scene: rigid inertia, hub-locked and coupled (free-hub) natural frequencies."""
+"""Derived figures of a scene: rigid inertia, hub-locked, coupled (free-hub) and drive-connected modes."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
@@ -25,6 +26,46 @@ def coupled_frequencies(model: Model, p=None) -> np.ndarray:
     M0, K0 = (np.array(a) for a in model.linearization(model.p if p is None else p))
     w2 = np.sort(scipy.linalg.eigh(K0, M0, eigvals_only=True))[1:]
     return np.sqrt(np.clip(w2, 0.0, None))
+
+
+@dataclass(frozen=True, eq=False)
+class DriveModes:
+    """Oscillatory modes of the arm at rest with its drive connected, each array shape (n,), by natural frequency.
+
+    ``frequency_hz``: damped frequency Im(lambda) / 2 pi [Hz] (what the arm rings at);
+    ``natural_frequency_hz``: undamped natural frequency |lambda| / 2 pi [Hz];
+    ``damping_ratio``: -Re(lambda) / |lambda| [-]; ``drive``: the scene's drive kind.
+    """
+
+    frequency_hz: np.ndarray
+    natural_frequency_hz: np.ndarray
+    damping_ratio: np.ndarray
+    drive: str
+
+
+def drive_modes(model: Model, p=None) -> DriveModes:
+    """Modes of ``model.ode`` linearised at ``model.rest_state()`` with input u = 0, parameters ``p`` (``model.p``).
+
+    u = 0 is the drive as it is after a slew: a voltage drive short-circuits the motor through R_a (back-emf and,
+    with inductance, the current state included), a torque drive applies no torque, an angle drive holds the hub;
+    friction B and modal damping act as in the model. Real poles (the hub and electrical poles, overdamped
+    modes) are left out. States whose Jacobian column is exactly zero (the cyclic hub angle; the hub rate when
+    nothing depends on it) are integrators with an exact zero eigenvalue: they are removed before the
+    eigenvalue problem, since a double zero eigenvalue would split by round-off into a spurious slow pair.
+    """
+    jac = model.ode.factory("ode_jac_x", ["x", "u", "p"], ["jac:xdot:x"])
+    A = np.array(jac(model.rest_state(), np.zeros(model.nu), model.p if p is None else p))
+    keep = np.ones(model.nx, dtype=bool)
+    while True:
+        idle = np.flatnonzero(keep)[~A[np.ix_(keep, keep)].any(axis=0)]
+        if idle.size == 0:
+            break
+        keep[idle] = False
+    lam = np.linalg.eigvals(A[np.ix_(keep, keep)])
+    lam = lam[lam.imag > 0.0]          # LAPACK returns real eigenvalues of a real matrix with imag exactly 0
+    lam = lam[np.argsort(np.abs(lam))]
+    return DriveModes(lam.imag / (2 * math.pi), np.abs(lam) / (2 * math.pi), -lam.real / np.abs(lam),
+                      model.scene.drive.kind)
 
 
 def describe(scene: Scene) -> dict:
