@@ -42,8 +42,10 @@ Tasks (each verified by simulation on the case's own scene over [0, t_end], the 
 * ``rigid``: the rigid inverse design of a cycloidal slew (``ocp.inverse.rigid_design``);
 * ``zv``, ``zvd``, ``ei``: the cycloid shaped (``ocp.shaping``) for the first coupled mode
   (``model.analysis.coupled_frequencies``), same total time T;
-* ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s] and final
-  number of intervals K; a study of OPTIMAL_COMPILE_MIN_CASES cases or more compiles the NLP's stage derivatives.
+* ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s], final
+  number of intervals K, the solver that produced the result ("fatrop", or "ipopt" also when fatrop fell back to
+  it) and the result's note (why fatrop fell back, mesh refinements, ...; empty when nothing was to say); a study
+  of OPTIMAL_COMPILE_MIN_CASES cases or more compiles the NLP's stage derivatives.
 
 When every task is one of BATCH_TASKS (its signal is designed before it is simulated) and the method is adaptive,
 the cases of one model structure are simulated in batches of up to ``model.batch.BATCH_SIZE`` (per task one
@@ -92,7 +94,7 @@ BATCH_TASKS = ("rigid", "zv", "zvd", "ei")
 SWEEP_KINDS = ("grid", "random", "lhs")
 TASK_METRICS = ("residual_amplitude", "residual_frequency_hz", "current_peak_hz", "peak_current", "peak_voltage",
                 "angle_error", "final_angle_error", "within_limits", "wall_time_s")
-OPTIMAL_METRICS = ("status", "iterations", "solve_time_s", "K")
+OPTIMAL_METRICS = ("status", "iterations", "solve_time_s", "K", "solver", "note")
 OPTIMAL_COMPILE_MIN_CASES = 20
 """From this many cases on, the optimal task compiles the NLP's stage derivatives (``optimal_slew(compiled=True)``,
 once per model structure, cached on disk) unless the study's [optimal] table says otherwise: 15-40 s of compiling
@@ -466,7 +468,8 @@ def run_task(study: Study, scene: Scene, task: str, f1_hz: float | None, compile
         kw = {"compiled": optimal_compile_mode(study), **study.optimal}
         res = optimal_slew(scene, study.theta_T, study.T, study.vmax, study.imax, **kw)
         signal = res.signal
-        out.update(status=res.status, iterations=res.iterations, solve_time_s=res.total_solve_time_s, K=res.K)
+        out.update(status=res.status, iterations=res.iterations, solve_time_s=res.total_solve_time_s, K=res.K,
+                   solver=res.solver, note=res.note)
     else:
         signal = _design_signal(study, scene, task, f1_hz)
     out.update(_metrics(study, scene, signal, _simulate(study, scene, signal, compiled)))

@@ -3,7 +3,9 @@ cases that do not stop a study, equal metrics from every executor, resuming an i
 
 import csv
 import io
+import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -269,6 +271,7 @@ def test_optimal_task_records_solver_status_and_verification(tmp_path):
     row = st.read_results(run.results)[0]
     assert row["status"] == "ok", row["message"]
     assert row["optimal.status"] == "Solve_Succeeded" and int(row["optimal.iterations"]) > 0
+    assert row["optimal.solver"] == "fatrop" and row["optimal.note"] == ""     # no fallback, no refinement
     assert float(row["optimal.residual_amplitude"]) < 0.2 * float(row["rigid.residual_amplitude"])
 
 
@@ -288,6 +291,92 @@ def test_optimal_task_compiles_from_its_own_case_threshold(tmp_path, monkeypatch
     assert st.optimal_compile_mode(study_of(19)) == "auto"
     monkeypatch.setattr("model.compiled.compiler", lambda: None)
     assert st.optimal_compile_mode(study_of(20)) == "auto"
+
+
+# 1-mode optimal slews at K = 40 without their verification: each case is 1-3 s of building, solving, simulating
+OPTIMAL_STUDY = """
+base = "em-Ke0.2"
+[set]
+"model.modes" = 1
+[slew]
+angle_deg = 45.0
+time = 3.0
+vmax = 24.0
+imax = 10.0
+[sweep.params]
+"payload.mass" = [0.0, 0.1]
+[tasks]
+run = ["optimal"]
+[optimal]
+K = 40
+verify_result = false
+"""
+
+
+def assert_all_ok(rows, solver, note=""):
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows), [r["message"] for r in rows]
+    assert all(r["optimal.status"] == "Solve_Succeeded" and r["optimal.solver"] == solver for r in rows)
+    assert all(note in r["optimal.note"] and bool(r["optimal.note"]) == bool(note) for r in rows)
+
+
+@pytest.mark.slow
+def test_optimal_cases_run_on_a_local_dask_cluster(tmp_path):
+    """Dask's worker processes are daemonic: fatrop's time cap must fork without multiprocessing there."""
+    pytest.importorskip("distributed")
+    path = tmp_path / "o.toml"
+    path.write_text(OPTIMAL_STUDY)
+    run = st.run_study(st.load_study(path), tmp_path / "out", dask="local:2", progress=False, figures=False)
+    assert (run.executor, run.computed, run.failed) == ("dask", 2, 0)
+    assert_all_ok(st.read_results(run.results), "fatrop")
+
+
+@pytest.fixture
+def dask_cli_cluster(tmp_path):
+    """A scheduler and a worker of two single-threaded processes started with the ``dask`` commands on the
+    loopback interface; yields the scheduler address; both process groups are killed at the end."""
+    distributed = pytest.importorskip("distributed")
+    dask = [sys.executable, "-m", "dask"]        # the ``dask`` command of this interpreter
+    info = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([*dask, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(info)], start_new_session=True,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.time() + 60
+        while not (info.exists() and info.stat().st_size) and time.time() < deadline:
+            time.sleep(0.1)
+        address = json.loads(info.read_text())["address"]
+        procs.append(subprocess.Popen([*dask, "worker", address, "--nworkers", "2", "--nthreads", "1", "--host",
+                                       "127.0.0.1", "--no-dashboard", "--death-timeout", "30",
+                                       "--local-directory", str(tmp_path / "workers")], start_new_session=True,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with distributed.Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for proc in reversed(procs):         # each started in its own session: its group holds its nannies, workers
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+
+
+@pytest.mark.slow
+def test_optimal_cases_run_on_a_cluster_of_the_dask_commands_with_the_time_cap(tmp_path, dask_cli_cluster):
+    """``flexarm study --dask ADDRESS`` on a ``dask scheduler`` / ``dask worker`` cluster: every case ok with
+    fatrop; with a 1 ms time cap every fatrop solve is stopped in the worker and Ipopt solves instead."""
+    for label, extra, solver, note in (("fatrop", "", "fatrop", ""),
+                                       ("capped", "fatrop_time_cap = 0.001\n", "ipopt",
+                                        "fatrop's process was stopped at the 0.001 s time cap")):
+        path = tmp_path / f"{label}.toml"
+        path.write_text(OPTIMAL_STUDY + extra)
+        out = tmp_path / label
+        proc = subprocess.run([sys.executable, "-m", "ocp.cli", "study", str(path), "--out", str(out), "--dask",
+                               dask_cli_cluster, "--no-figures", "--quiet"], capture_output=True, text=True,
+                              timeout=300)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert "2 computed (0 failed)" in proc.stdout and "with dask" in proc.stdout
+        assert_all_ok(st.read_results(out / "results.csv"), solver, note)
 
 
 def test_progress_line_shows_done_failures_and_time_left():
