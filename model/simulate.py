@@ -56,6 +56,11 @@ VALIDITY_ADVICE = {
            "the mode expansion (no level of this model is valid there): slow the input down (a longer slew or a "
            "smaller angle) or stiffen the arm or its root",
 }
+BREAKDOWN_SLOPE_SQ = {"LIN0": 1.0, "LIN": 1.0, "NL4": 1.0, "NLX": 0.99}
+"""v_s^2 [-] at which a run has left its model far behind (the slope past 90 deg; NLX, whose curvature term is
+singular at 1, at 84 deg): a run stops there by default (``stop_when_diverged``), as it does when the tip
+deflection grows longer than the arm. A linear model driven past its divergence speed (no geometric stiffening)
+grows exponentially there and the integrator would follow it for minutes."""
 VALIDITY_CHECKS = 50
 """Number of validity checks over the horizon with ``stop_when_invalid`` (the integrator restarts at each)."""
 
@@ -286,7 +291,7 @@ def _fixed_steps(grid: tuple[float, ...], step: float) -> int:
 def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *, t_out=None,
              x0=None, p=None, rtol: float = 1e-8, atol: float = 1e-10, method: str = "cvodes",
              max_step: float = 0.0, compiled: bool = False, raise_on_failure: bool = False,
-             stop_when_invalid: bool = False) -> Trajectory:
+             stop_when_invalid: bool = False, stop_when_diverged: bool = True) -> Trajectory:
     """Integrate the scene's dynamics under ``signal`` from t = 0 to ``t_end`` [s].
 
     t_out: output times (default 1 ms grid); x0: initial state (default rest at theta = 0);
@@ -296,7 +301,10 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     Returns a Trajectory; on integrator failure ``success`` is False and the message says why (or
     SimulationFailed is raised with ``raise_on_failure``). The result's ``validity`` says whether the slopes
     stayed within the model level's validity (module docstring); with ``stop_when_invalid`` a run that leaves it
-    stops there, with ``success`` False and the partial trajectory.
+    stops there, with ``success`` False and the partial trajectory. ``stop_when_diverged`` (default) ends a run
+    that leaves its model by a wide margin (BREAKDOWN_SLOPE_SQ, or a tip deflection longer than the arm) at the
+    first output time past it, within the integration itself (the state is frozen there, so the integrator
+    finishes at once): ``success`` False, the message says when and why, the trajectory is kept up to there.
     """
     scene = scene_or_model.scene if isinstance(scene_or_model, Model) else scene_or_model
     if scene.model.auto:
@@ -315,8 +323,11 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     t_out = np.linspace(0, t_end, int(round(t_end * 1000)) + 1) if t_out is None else np.asarray(t_out, float)
     x = model.rest_state() if x0 is None else np.asarray(x0, dtype=float).copy()
     p = model.p if p is None else np.asarray(p, dtype=float)
-    ode = compile_function(model.ode) if compiled else model.ode
     level = model.scene.model.level
+    guarded = stop_when_diverged and level in BREAKDOWN_SLOPE_SQ and "max_slope_sq" in model.output_names
+    ode = _guarded_ode(model.ode, model.output, model.output_names, BREAKDOWN_SLOPE_SQ[level],
+                       model.scene.arm.length) if guarded else model.ode
+    ode = compile_function(ode) if compiled else ode
     checked = stop_when_invalid and "max_slope_sq" in model.output_names and level in VALIDITY_LIMITS
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
     if checked:
@@ -357,6 +368,14 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     t_all, x_all = t_all[keep], x_all[keep]
     u_all = signal(t_all)
     y_all = _outputs(model, x_all, u_all, p)
+    if guarded:
+        broken = _breakdown(model, y_all, BREAKDOWN_SLOPE_SQ[level])
+        if broken.any():
+            k = int(np.argmax(broken))
+            t_all, x_all, u_all, y_all = t_all[:k + 1], x_all[:k + 1], u_all[:k + 1], y_all[:k + 1]
+            success, message = False, (f"stopped at t = {t_all[-1]:.4g} s: the arm left the {level} model by a "
+                                       f"wide margin ({_breakdown_reason(model, y_all[-1], level)}); "
+                                       f"stop_when_diverged=False integrates on")
     slope_sq = y_all[:, model.output_index("max_slope_sq")] if "max_slope_sq" in model.output_names else None
     stats = {"wall_time_s": time.perf_counter() - start, "segments": len(bounds) - 1, "nsteps": n_steps,
              "method": method, "rtol": rtol, "atol": atol}
@@ -365,6 +384,32 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     if raise_on_failure and not success:
         raise SimulationFailed(message)
     return traj
+
+
+@functools.lru_cache(maxsize=64)
+def _guarded_ode(ode: ca.Function, output: ca.Function, output_names: tuple, slope_sq_limit: float,
+                 length: float) -> ca.Function:
+    """``ode`` with its state frozen (xdot = 0) once v_s^2 >= slope_sq_limit or |tip deflection| >= length [m]:
+    past the breakdown the integrator steps over a constant and the run ends at once (``simulate``)."""
+    x, u, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "p")))
+    y = output(x, u, p)
+    broken = ca.logic_or(y[output_names.index("max_slope_sq")] >= slope_sq_limit,
+                         ca.fabs(y[output_names.index("tip_deflection")]) >= length)
+    return ca.Function("ode", [x, u, p], [ca.if_else(broken, ca.SX.zeros(ode.size1_in(0)), ode(x, u, p))],
+                       ["x", "u", "p"], ["xdot"])
+
+
+def _breakdown(model: Model, y: np.ndarray, slope_sq_limit: float) -> np.ndarray:
+    """Whether each output row (n, ny) is past the breakdown of ``_guarded_ode`` (n,) bool."""
+    return ((y[:, model.output_index("max_slope_sq")] >= slope_sq_limit)
+            | (np.abs(y[:, model.output_index("tip_deflection")]) >= model.scene.arm.length))
+
+
+def _breakdown_reason(model: Model, y: np.ndarray, level: str) -> str:
+    slope_sq, tip = y[model.output_index("max_slope_sq")], y[model.output_index("tip_deflection")]
+    if slope_sq >= BREAKDOWN_SLOPE_SQ[level]:
+        return f"v_s^2 = {slope_sq:.3g} >= {BREAKDOWN_SLOPE_SQ[level]:g}: a slope past {math.degrees(math.asin(min(1.0, math.sqrt(BREAKDOWN_SLOPE_SQ[level])))):.3g} deg"
+    return f"tip deflection {tip:.3g} m, longer than the {model.scene.arm.length:g} m arm"
 
 
 def _outputs(model: Model, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -120,14 +120,14 @@ def oscillator_errors(y: float, degree: int, scheme: str) -> tuple[float, float]
 
 
 def intervals_for(omegas, T: float, degree: int, scheme: str, phase_tol: float = 1e-2,
-                  K_min: int = 60, K_max: int = 400) -> int:
-    """Smallest K (a multiple of 10 in [K_min, K_max], else K_max) on which every angular frequency in
+                  K_min: int = 60, K_max: int = 400) -> int | None:
+    """Smallest K (a multiple of 10 in [K_min, K_max]; None if there is none) on which every angular frequency in
     ``omegas`` [rad/s] accumulates at most ``phase_tol`` of phase plus relative amplitude error over T [s]:
     omega T (ferr + loss) of ``oscillator_errors`` at y = omega T / K (and y < 2.5, inside one branch of arg)."""
     def resolved(K: int) -> bool:
         return all(w * T / K < 2.5 and w * T * sum(oscillator_errors(w * T / K, degree, scheme)) <= phase_tol
                    for w in omegas)
-    return next((K for K in range(K_min, K_max + 1, 10) if resolved(K)), K_max)
+    return next((K for K in range(K_min, K_max + 1, 10) if resolved(K)), None)
 
 
 IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps",
@@ -364,7 +364,7 @@ class Transcription:
         lbx[self.i_u] = ubx[self.i_u] = 0.0   # the drive starts from 0 (linear: no jump at t = 0)
         # terminal: hub at rest at theta_T, current 0, input 0 (linear hold)
         o = K * (nz + nw)
-        lbx[o + th] = ubx[o + th] = 1.0          # the nominal sample only (see the module docstring)
+        lbx[o + th] = ubx[o + th] = theta_T / xscale[th]   # signed; the nominal sample only (module docstring)
         lbx[o + thd] = ubx[o + thd] = 0.0
         if self.has_current_state:
             ci = self.state_names.index("current")
@@ -444,7 +444,8 @@ class Transcription:
         ``solver``: "ipopt" or "fatrop"; fatrop with ``time_cap`` [s] runs in a forked process that is
         stopped at the cap; when fatrop fails, is stopped or its process dies, Ipopt solves from the same guess
         (the solution's ``note`` says which).
-        Raises SolverFailed unless the solver reports success.
+        Raises SolverFailed unless the solver reports full convergence ("Solve_Succeeded"; Ipopt's
+        "Solved_To_Acceptable_Level" is a failure here, and a fatrop run that ends so is re-solved by Ipopt).
         """
         tip_scale = max(abs(tip_max), 1e-12) if tip_max else 1.0
         thd_scale = max(abs(thd_max), 1e-12) if thd_max else 1.0
@@ -515,11 +516,12 @@ def _run(S: ca.Function, args: dict) -> dict:
         return {"success": False, "status": st.get("return_status", str(exc).splitlines()[-1][:200]),
                 "iterations": int(st.get("iter_count", 0) or 0), "x": None, "f": np.nan}
     st = S.stats()
-    success = bool(st.get("success", False))
     status = str(st.get("return_status", "?"))
-    if success and status == "0":     # fatrop reports its success as return status 0
+    if st.get("success", False) and status == "0":     # fatrop reports its success as return status 0
         status = "Solve_Succeeded"
-    return {"success": success, "status": status,
+    # only full convergence is success: CasADi also flags Ipopt's Solved_To_Acceptable_Level (a looser
+    # tolerance met for 15 iterations) as success, which is kept as its own, failing, status
+    return {"success": status == "Solve_Succeeded", "status": status,
             "iterations": int(st.get("iter_count", 0) or 0), "x": np.array(res["x"]).ravel(),
             "f": float(res["f"])}
 

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.signal
 
-from model.errors import SimulationFailed
+from model.errors import InputError, SimulationFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, Trajectory, simulate
 
@@ -170,6 +170,76 @@ def residual_metrics(traj: Trajectory, T: float, theta_T: float, scene: Scene | 
     )
 
 
+LIMIT_RTOL = 1e-3
+"""The one tolerance of every limit verdict: a re-simulated peak may exceed its limit by 0.1 % (the collocation
+bounds the current only at its points, and a design exactly at a limit on the rigid model reads slightly more on
+the flexible one); a drive rated vmax/imax has far more margin than that."""
+ANGLE_RTOL = 1e-4
+"""Relative angle tolerance of the verdict (of |theta_T|): 50x the transcription's own rest-angle error (1.8e-6
+relative, em-Ke0.2) and the 1 ms sampling's quadrature error of the input (1.4e-7), far below what an encoder
+resolves, so only a real miss fails (a wrong sign, a slew cut short by a limit, a drifting hub). The integrator's
+own bound, 10 (rtol |theta_T| + atol), is the floor when it is larger."""
+
+
+def angle_tolerance(theta_T: float, rtol: float, atol: float) -> float:
+    """The verdict's angle tolerance [rad] for a slew of theta_T [rad] simulated at rtol, atol (see ANGLE_RTOL)."""
+    return max(ANGLE_RTOL * abs(theta_T), 10.0 * (rtol * abs(theta_T) + atol))
+
+
+@dataclass(frozen=True)
+class LimitVerdict:
+    """The drive limits of a verified design, judged on the re-simulated signals over the whole run.
+
+    peak_input: max |V| [V] (voltage drive) or |torque| [N m] (torque drive); peak_current [A] (None without a
+    motor circuit); vmax bounds the input (V, or N m for a torque drive), imax the current [A] (None: no limit);
+    tolerance: LIMIT_RTOL; violations: one phrase per broken limit, e.g. "10.4 A > imax 10 A".
+    """
+
+    within_limits: bool
+    peak_input: float | None
+    peak_current: float | None
+    vmax: float | None
+    imax: float | None
+    tolerance: float
+    violations: tuple[str, ...]
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a verified design did what its request said (every part computed here, for every design).
+
+    angle_tolerance [rad] (``angle_tolerance``); angle_error_T [rad]: theta(T) - theta_T, which must lie within the
+    tolerance plus the hub's own residual swing over [T, 2T] (hub_swing [rad], max - min: the ringing moves the hub
+    too, and the residual amplitude judges that); rest_angle_error [rad]: where the hub comes to rest minus theta_T
+    (spec §9 property 2), within the tolerance; for a torque drive without friction the mean angle over [T, 2T],
+    within the tolerance plus half the swing, and the drift H(T) T / J over one slew time within the tolerance; limits: the LimitVerdict;
+    simulated: the integration reached the end inside its model's validity; solver_status: the optimiser's
+    status (None for a design without one), accepted only as "Solve_Succeeded". ``ok`` and ``failures`` (one
+    phrase each) sum it up.
+    """
+
+    ok: bool
+    failures: tuple[str, ...]
+    angle_tolerance: float
+    angle_error_T: float
+    hub_swing: float
+    rest_angle_error: float | None
+    limits: LimitVerdict
+    simulated: bool
+    solver_status: str | None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def reason(self) -> str:
+        """The failures in one line ("" when ok)."""
+        return "; ".join(self.failures)
+
+
 @dataclass(frozen=True, eq=False)
 class Verification:
     """A drive signal checked on a scene: the trajectory and its metrics.
@@ -190,6 +260,52 @@ class Verification:
     @property
     def success(self) -> bool:
         return self.trajectory.success
+
+    def limit_verdict(self, vmax: float | None, imax: float | None) -> LimitVerdict:
+        """The limits on the re-simulated signals: |input| <= vmax (V, or N m for a torque drive) and
+        |i| <= imax [A], each within LIMIT_RTOL. An imax on a drive without a motor circuit is an InputError."""
+        torque = self.scene.drive.kind == "torque"
+        if imax is not None and self.scene.drive.kind != "voltage":
+            raise InputError(f"imax = {imax!r}: has no meaning for a {self.scene.drive.kind} drive (no motor circuit)")
+        peak = self.peak_torque if torque else self.peak_voltage
+        unit, violations = ("N m" if torque else "V"), []
+        for name, value, limit, u in (("vmax", peak, vmax, unit), ("imax", self.peak_current, imax, "A")):
+            if limit is not None and value is not None and not value <= limit * (1 + LIMIT_RTOL):
+                violations.append(f"{value:.4g} {u} > {name} {limit:g} {u}")
+        return LimitVerdict(not violations, peak, self.peak_current, vmax, imax, LIMIT_RTOL, tuple(violations))
+
+    def verdict(self, vmax: float | None = None, imax: float | None = None,
+                solver_status: str | None = None) -> Verdict:
+        """The verdict of this verification against its request (see Verdict), with the drive limits vmax, imax."""
+        traj, m, T, th = self.trajectory, self.metrics, self.T, self.theta_T
+        tol = angle_tolerance(th, traj.stats.get("rtol", 1e-8), traj.stats.get("atol", 1e-10))
+        t = traj.t
+        window = (t >= T * (1 - 1e-9)) & (t <= min(2 * T, t[-1]) * (1 + 1e-9))
+        theta = traj["theta"]
+        swing = float(np.ptp(theta[window]))
+        failures = []
+        if not traj.success:
+            failures.append(f"the simulation failed: {traj.message}")
+        elif not traj.valid:
+            failures.append(f"outside its model's validity: {traj.validity.message}")
+        if not abs(m.angle_error_T) <= tol + swing:
+            failures.append(f"angle at T misses theta_T by {m.angle_error_T:.3g} rad (tolerance {tol:.2g} rad "
+                            f"+ the hub's residual swing {swing:.2g} rad)")
+        rest, rest_tol = m.theta_rest, tol
+        if rest is None and self.scene.drive.kind == "torque":      # no friction: the hub swings about its mean
+            rest, rest_tol = float(np.mean(theta[window])), tol + swing / 2
+            drift = float(traj["angular_momentum"][np.searchsorted(t, T * (1 - 1e-9))]) * T / self.scene.inertia_total
+            if not abs(drift) <= tol:
+                failures.append(f"the hub drifts {drift:.3g} rad per slew time after T (tolerance {tol:.2g} rad)")
+        rest_error = None if rest is None else rest - th
+        if rest_error is not None and not abs(rest_error) <= rest_tol:
+            failures.append(f"the hub comes to rest {rest_error:.3g} rad from theta_T (tolerance {rest_tol:.2g} rad)")
+        limits = self.limit_verdict(vmax, imax)
+        failures += [f"breaks a limit: {v}" for v in limits.violations]
+        if solver_status is not None and solver_status != "Solve_Succeeded":
+            failures.append(f"the solver did not converge (status {solver_status})")
+        return Verdict(not failures, tuple(failures), tol, m.angle_error_T, swing, rest_error, limits,
+                       traj.success and traj.valid, solver_status)
 
     def to_dict(self) -> dict:
         """Scalars (for summary.json)."""
@@ -246,3 +362,69 @@ def collocation_mismatch(scene: Scene, signal: DriveSignal, t_knots: np.ndarray,
     return {"max_abs": {n: float(np.max(np.abs(diff[:, i]))) for i, n in enumerate(names)},
             "max_relative": float(np.max(np.max(np.abs(diff), axis=0) / peak)),
             "final": {n: float(diff[-1, i]) for i, n in enumerate(names)}}
+
+
+@dataclass(frozen=True)
+class BandCheck:
+    """Residual vibration of one signal over a parameter band, checked densely (not only at design samples).
+
+    fields: the dotted scene fields varied; values (n, len(fields)) the checked values (SI units; an axis sweep
+    varies one field with the others nominal, random points vary all); residual (n,) the re-simulated
+    residual amplitude [m] at each;
+    which: "same" or "high_fidelity" (the scenes simulated); worst [m] and worst_values: the largest residual and
+    where it is.
+    """
+
+    fields: tuple[str, ...]
+    values: np.ndarray
+    residual: np.ndarray
+    which: str
+
+    @property
+    def worst(self) -> float:
+        return float(np.max(self.residual))
+
+    @property
+    def worst_values(self) -> dict:
+        return dict(zip(self.fields, (float(v) for v in self.values[int(np.argmax(self.residual))])))
+
+    def to_dict(self) -> dict:
+        return {"fields": list(self.fields), "which": self.which, "values": self.values.tolist(),
+                "residual_amplitude": self.residual.tolist(), "worst": self.worst, "worst_at": self.worst_values,
+                "points": int(self.residual.size)}
+
+
+def band_points(scene: Scene, band: dict, points: int = 41, random_points: int = 0,
+                seed: int = 0) -> np.ndarray:
+    """Values (n, len(band)) of a dense check of ``band`` ({field: (lo, hi)} absolute): ``points`` evenly
+    spaced values of each field from lo to hi (the other fields nominal), then ``random_points`` points drawn
+    uniformly in the whole band (all fields varied, generator ``seed``)."""
+    names = list(band)
+    nominal = np.array([float(getattr(getattr(scene, n.partition(".")[0]), n.partition(".")[2])) for n in names])
+    rows = []
+    for k, n in enumerate(names):
+        for v in np.linspace(*band[n], points):
+            row = nominal.copy()
+            row[k] = v
+            rows.append(row)
+    if random_points:
+        lo, hi = (np.array([band[n][i] for n in names]) for i in (0, 1))
+        rows += list(lo + np.random.default_rng(seed).uniform(size=(random_points, len(names))) * (hi - lo))
+    return np.array(rows).reshape(-1, len(names))
+
+
+def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, points: int = 41,
+                random_points: int = 0, high_fidelity_check: bool = False, seed: int = 0,
+                **simulate_options) -> BandCheck:
+    """The residual amplitude [m] of ``signal`` at every point of ``band_points(scene, band, ...)``, each point's
+    scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does."""
+    values = band_points(scene, band, points, random_points, seed)
+    residual = []
+    for row in values:
+        s = scene
+        for name, v in zip(band, row):
+            s = s.replace(name, float(v))
+        if high_fidelity_check:
+            s = high_fidelity(s)
+        residual.append(verify(s, signal, T, theta_T, **simulate_options).metrics.residual_amplitude)
+    return BandCheck(tuple(band), values, np.array(residual), "high_fidelity" if high_fidelity_check else "same")

@@ -678,7 +678,7 @@ def test_spin_up_above_first_frequency_diverges_without_shortening(N):
     w1 = model.modes.P[0] ** 2 * math.sqrt(scene.arm.EI / (scene.arm.rho * scene.arm.length**4))
     Om, t_end = 1.5 * w1, 80.0
     tr = simulate(model, spin_up(Om, SPIN_T_R, t_end), t_end, t_out=np.linspace(0, t_end, 801),
-                  rtol=1e-9, atol=1e-11)
+                  rtol=1e-9, atol=1e-11, stop_when_diverged=False)
     tip = np.abs(tr["tip_deflection"])
     assert (not tr.success) or tip.max() > scene.arm.length
     if N == 1:

@@ -329,3 +329,24 @@ def test_cli_simulate_bad_input_exit_code_2(tmp_path):
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "voltage" in lines[0]
     assert "Traceback" not in res.stderr
+
+
+def test_a_diverging_linear_arm_stops_within_seconds_with_the_partial_trajectory():
+    """The linear model (no shortening) of the 10 m spin-up arm at 6 rad/s (12 x its first frequency, 0.48 rad/s)
+    must diverge: nothing stiffens it. By default the run stops at the first output time where the slope passes
+    90 deg (v_s^2 >= 1) or the tip deflection grows longer than the arm, in seconds (it ran for more than 10
+    minutes following the exponential growth), with the trajectory up to there and a message saying when and
+    why; the validity report flags it. The quartic model (geometric stiffening) runs the same input to the end."""
+    import time
+    from test_dynamics import spin_up, ten_metre_scene
+    signal = spin_up(6.0, 60.0, 150.0)
+    start = time.perf_counter()
+    tr = simulate(ten_metre_scene("none", 1), signal, 150.0)
+    assert time.perf_counter() - start < 30.0
+    assert not tr.success and "stopped at t =" in tr.message and "90 deg" in tr.message
+    assert 5.0 < tr.t[-1] < 150.0 and tr.t.size == tr.x.shape[0] == tr.y.shape[0]
+    slope_sq = tr["max_slope_sq"]
+    assert slope_sq[-1] >= 1.0 and np.all(slope_sq[:-1] < 1.0)     # stopped at the first output time past it
+    assert not tr.valid and tr.warnings
+    stiff = simulate(ten_metre_scene("quartic", 1), signal, 150.0, t_out=np.linspace(0, 150.0, 301))
+    assert stiff.success and stiff.t[-1] == 150.0
