@@ -8,8 +8,10 @@ a case that still cannot run is recorded as failed with the reason. Parallelism 
 
 * serial: in this process;
 * processes: ``concurrent.futures.ProcessPoolExecutor`` with the "spawn" start method (no forked CasADi state);
-* dask: ``distributed.Client`` of a scheduler address, or of a ``LocalCluster(n_workers=N, processes=True,
-  threads_per_worker=1)`` started for the run with ``"local:N"``. Dask is an optional extra.
+* dask: ``distributed.Client`` of a scheduler address (e.g. a cluster started with ``dask scheduler`` and
+  ``dask worker ADDRESS --nthreads 1``), or of a ``LocalCluster(n_workers=N, processes=True,
+  threads_per_worker=1)`` started for the run with ``"local:N"``. Dask is an optional extra. Worker processes
+  are daemonic: the optimal task's fatrop time cap forks with ``os.fork`` (``ocp.collocation.call_with_time_cap``).
 """
 
 from __future__ import annotations

@@ -64,7 +64,9 @@ f1_hz, the first coupled natural frequency of its scene.
 
 Results stream to ``DIR/results.csv`` (one row a case, flushed per row); rerunning with the same DIR skips
 the cases already there (keyed by ``case_id``, a hash of the case's scene values, tasks, slew and settings).
-``DIR/study.json`` records the definition; ``DIR/figures/`` the metrics against the swept parameters.
+``DIR/study.json`` records the definition and the code that ran it (``code_fingerprint``: flexarm's version and
+the defaults that decide the results); a rerun refuses to add rows to results made by other code.
+``DIR/figures/`` holds the metrics against the swept parameters.
 Executors (``ocp.executors``): serial, local processes, Dask distributed.
 """
 
@@ -78,6 +80,7 @@ import itertools
 import json
 import math
 import os
+import platform
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -710,6 +713,49 @@ def plan_chunks(study: Study, cases: list[Case], workers: int, chunk_size: int |
     return chunks
 
 
+def code_fingerprint() -> dict:
+    """The code behind a study's results, recorded in study.json as "code": ``flexarm_version``; ``defaults``:
+    the default arguments of ``ocp.slew.optimal_slew``, its objective weights and mesh refinement tolerance,
+    Ipopt's options (``ocp.collocation.IPOPT_OPTIONS``) and SIMULATE_DEFAULTS, as JSON values; ``digest``: a hash
+    of both. ``libraries``: the Python, CasADi, NumPy and SciPy versions, for information only (not in the digest:
+    upgrading them changes no default of flexarm). tests/test_committed_results.py checks docs/studies with it."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    import casadi
+    import scipy
+
+    from ocp import collocation, slew
+    try:
+        flexarm_version = version("flexarm")
+    except PackageNotFoundError:     # a source tree that was not installed
+        flexarm_version = "not installed"
+    params = inspect.signature(slew.optimal_slew).parameters
+    defaults = {"optimal_slew": {n: p.default for n, p in params.items() if p.default is not p.empty},
+                "optimal_weights": slew.DEFAULT_WEIGHTS, "refine_tol": slew.REFINE_TOL,
+                "ipopt_options": collocation.IPOPT_OPTIONS, "simulate": SIMULATE_DEFAULTS}
+    defaults = json.loads(json.dumps(defaults, sort_keys=True))       # JSON values: what study.json holds
+    key = json.dumps({"flexarm_version": flexarm_version, "defaults": defaults}, sort_keys=True)
+    return {"flexarm_version": flexarm_version, "defaults": defaults,
+            "digest": hashlib.sha256(key.encode()).hexdigest()[:16],
+            "libraries": {"python": platform.python_version(), "casadi": casadi.__version__,
+                          "numpy": np.__version__, "scipy": scipy.__version__}}
+
+
+def _check_same_code(out: Path, code: dict) -> None:
+    """InputError if ``out`` holds results (a results.csv with rows) made by other code than ``code``."""
+    results = out / "results.csv"
+    if not results.exists() or results.read_text().count("\n") < 2:
+        return
+    try:
+        made = json.loads((out / "study.json").read_text()).get("code", {})
+    except (OSError, ValueError, AttributeError):
+        made = {}
+    if made.get("digest") != code["digest"]:
+        raise InputError(f"{results}: made by other code (flexarm {made.get('flexarm_version', '?')}, defaults "
+                         f"{made.get('digest', 'not recorded')}; now {code['flexarm_version']}, {code['digest']}): "
+                         "use another --out DIR, or delete that results.csv to rerun every case")
+
+
 def run_study(study: Study, out: str | Path, *, workers: int | None = None, dask: str | None = None,
               progress: bool = True, figures: bool = True, max_cases: int | None = None,
               retry_failed: bool = False, chunk_size: int | None = None) -> StudyRun:
@@ -724,8 +770,11 @@ def run_study(study: Study, out: str | Path, *, workers: int | None = None, dask
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cases = study.cases()
+    code = code_fingerprint()
+    _check_same_code(out, code)
     results = ResultsFile(out / "results.csv", study.columns())
-    (out / "study.json").write_text(json.dumps(study.to_dict(), indent=2, default=_jsonable) + "\n")
+    (out / "study.json").write_text(json.dumps({**study.to_dict(), "code": code}, indent=2, default=_jsonable)
+                                    + "\n")
     done = {cid for cid, r in results.previous.items() if not (retry_failed and r.get("status") == "failed")}
     todo = [c for c in cases if c.case_id not in done]
     skipped = len(cases) - len(todo)

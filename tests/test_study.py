@@ -263,6 +263,18 @@ def test_results_of_another_study_in_the_same_folder_are_refused(tmp_path):
                      progress=False, figures=False)
 
 
+def test_study_json_records_the_code_and_results_of_other_code_are_not_extended(tmp_path):
+    study = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0, 80.0]\n'))
+    out = tmp_path / "out"
+    st.run_study(study, out, workers=1, progress=False, figures=False, max_cases=1)
+    record = json.loads((out / "study.json").read_text())
+    assert record["code"] == json.loads(json.dumps(st.code_fingerprint()))
+    assert record["code"]["defaults"]["simulate"] == st.SIMULATE_DEFAULTS
+    record["code"]["digest"] = "0123456789abcdef"      # as if another version of flexarm had made the first row
+    (out / "study.json").write_text(json.dumps(record))
+    with pytest.raises(InputError, match="made by other code"):
+        st.run_study(study, out, workers=1, progress=False, figures=False)
+
 def test_optimal_task_records_solver_status_and_verification(tmp_path):
     text = '[sweep.params]\n"arm.EI" = [75.0]\n[tasks]\nrun = ["rigid", "optimal"]\n[optimal]\nK = 200\nverify_result = false\n'
     path = tmp_path / "o.toml"
