@@ -1,13 +1,21 @@
 """The ``flexarm`` command line. It parses arguments, calls model/ and ocp/, and writes one output folder.
 
-Every error a user can cause ends in one line ``flexarm: error: ...`` and exit status 2; no traceback.
+Every error a user can cause ends in one line ``flexarm: error: ...`` and exit status 2; no traceback. A bad
+command-line value is refused before any work as ``flexarm: error: <option> = <value>: <reason>``: fixed ranges by
+the argparse types below (``_value``), ranges that depend on the scene or on other options by ``_check_<command>``,
+run by ``main`` before the command. Limits: ``--vmax`` bounds the drive's input, the voltage [V] of a voltage
+drive or the hub torque [N m] of a torque drive; ``--imax`` [A] exists for a voltage drive only (a torque drive
+has no motor circuit in its model), and an angle drive takes no limit.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import math
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -18,9 +26,10 @@ from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
 from model.simulate import DriveSignal, simulate, write_summary
-from ocp.inverse import enforce_limits, rigid_design
+from ocp.inverse import _check_designable, enforce_limits, rigid_design
 from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures
+from ocp.robust import parse_robust
 from ocp.study import add_study_parser
 from ocp.verify import verify
 
@@ -139,24 +148,6 @@ def _print_design_table(summary: dict, runs: dict) -> None:
         print(f"  {row:<30}" + "".join(f"{'-':>14}" if c is None else f"{c:>14.6g}" for c in cells))
 
 
-def _parse_robust(text: str | None) -> dict | None:
-    """"arm.EI=0.2,payload.mass=0.2" -> {"arm.EI": 0.2, "payload.mass": 0.2}; "EI" is short for arm.EI."""
-    if not text:
-        return None
-    out = {}
-    for part in text.split(","):
-        name, sep, value = part.partition("=")
-        name = name.strip()
-        if not sep:
-            raise InputError(f"--robust {text!r}: expected NAME=FRACTION pairs separated by commas")
-        name = {"EI": "arm.EI"}.get(name, name)
-        try:
-            out[name] = float(value)
-        except ValueError:
-            raise InputError(f"--robust {text!r}: {value!r} is not a number") from None
-    return out
-
-
 def _cmd_slew(args) -> int:
     from ocp.comparison import compare_slews
     from ocp.slew import optimal_slew
@@ -166,7 +157,7 @@ def _cmd_slew(args) -> int:
     imax = scene.limits.imax if args.imax is None else args.imax
     scene, _ = _resolved(scene, theta_T, T)
     result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, scheme=args.scheme,
-                          solver=args.solver, robust=_parse_robust(args.robust), hold=args.hold,
+                          solver=args.solver, robust=args.robust, hold=args.hold,
                           compiled={"auto": "auto", "yes": True, "no": False}[args.compile])
     comparison = compare_slews(scene, theta_T, T, vmax, imax, result)
     out = comparison.write(args.out)
@@ -178,17 +169,220 @@ def _cmd_slew(args) -> int:
     return 0
 
 
+# ---- command-line validation ------------------------------------------------------------------------------------
+
+class _Parser(argparse.ArgumentParser):
+    """argparse in the house format: an error is one line ``flexarm: error: <option> = <value>: <reason>``, exit
+    status 2. Options are spelled out (no abbreviations: ``--t 2`` is not silently ``--time 2``), and a value
+    like ``-1e3``, ``-inf`` or ``-nan`` is a value, not an option (argparse's own test knows ``-12`` and ``-1.5``
+    only), so that its type refuses it by name."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = re.compile(
+            r"^-(\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(e[-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
+
+    def error(self, message: str):
+        self.exit(2, f"flexarm: error: {_one_line(message)}\n")
+
+
+def _shown(text) -> str:
+    """A command-line value as typed, quoted when it is empty or not printable (the error stays one line)."""
+    text = str(text)
+    return text if text.strip() and text.isprintable() else repr(text)
+
+
+def _one_line(message: str) -> str:
+    """argparse's error message as ``<option> = <value>: <reason>``."""
+    m = re.fullmatch(r"argument (\S+): (.*)", message, re.DOTALL)
+    if m:
+        option, rest = m.groups()
+        if rest.startswith("= "):                       # from _value: value and reason already in place
+            return f"{option} {rest}"
+        if c := re.fullmatch(r"invalid choice: (['"].*['"]) \(choose from (.*)\)", rest, re.DOTALL):
+            return f"{option} = {_shown(ast.literal_eval(c[1]))}: must be one of {c[2].replace(chr(39), '')}"
+        if c := re.fullmatch(r"invalid (int|float) value: (['"].*['"])", rest, re.DOTALL):
+            kind = "an integer" if c[1] == "int" else "a number"
+            return f"{option} = {_shown(ast.literal_eval(c[2]))}: must be {kind}"
+        if c := re.fullmatch(r"ignored explicit argument (['"].*['"])", rest, re.DOTALL):
+            return f"{option} = {_shown(ast.literal_eval(c[1]))}: takes no value"
+        if rest.startswith("expected "):                # "expected one argument"
+            return f"{option} = (missing): expects a value"
+        return f"{option} = (invalid): {_shown(rest)}"
+    if m := re.fullmatch(r"the following arguments are required: (.*)", message, re.DOTALL):
+        return f"{m[1]} = (missing): is required"
+    if m := re.fullmatch(r"unrecognized arguments: (.*)", message, re.DOTALL):
+        first, _, rest = m[1].partition(" ")
+        if first.startswith("-"):
+            option, eq, value = first.partition("=")
+            return f"{_shown(option)} = {_shown(value if eq else rest) if (eq or rest) else '(none)'}: unknown option"
+        return f"arguments = {_shown(m[1])}: unexpected (see --help)"
+    return f"arguments = (invalid): {_shown(message)}"
+
+
+def _value(kind: type, ok, reason: str):
+    """An argparse type: the text as ``kind`` (int, or float: finite only), refused with ``reason`` unless
+    ``ok(value)``; the error carries the value as typed."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            value = None
+        if value is None or not math.isfinite(value):
+            what = "an integer" if kind is int else "a finite number"
+            raise argparse.ArgumentTypeError(f"= {_shown(text)}: must be {what}")
+        if not ok(value):
+            raise argparse.ArgumentTypeError(f"= {_shown(text)}: {reason}")
+        return value
+    return parse
+
+
+MAX_SAMPLES = 10**6      # output samples: the 1 ms grid of a simulation (or verification over 2 T), input.csv
+MAX_WORKERS = 256        # local processes or LocalCluster workers; more only oversubscribe a machine
+MIN_INTERVALS = 20       # K >= the largest state count (19: 8 modes, hub, current) + 1, else the rest-to-rest NLP
+                         # has more equations than unknowns (K = 1, 2 on a 1-mode scene: "infeasible" answers)
+ANGLE_DEG = _value(float, lambda v: 1e-3 <= abs(v) <= 3600.0, "must satisfy 1e-3 <= |angle| <= 3600 deg (a "
+                   "rest-to-rest slew, either sign, of at most ten turns)")
+TIME = _value(float, lambda v: 1e-3 <= v <= 500.0, "must lie in [0.001, 500] s (the verification simulates 2 T on "
+              "a 1 ms grid: at most 1e6 samples)")
+T_END = _value(float, lambda v: 1e-3 <= v <= 1000.0, "must lie in [0.001, 1000] s (the output grid is 1 ms: at "
+               "most 1e6 samples)")
+POSITIVE_TIME = _value(float, lambda v: v > 0, "must be > 0 s")
+LIMIT = _value(float, lambda v: 1e-12 <= v <= 1e15, "must be a positive limit in [1e-12, 1e15]")
+ACCEL_FRACTION = _value(float, lambda v: 0 < v <= 0.5, "must satisfy 0 < accel_fraction <= 0.5")
+RTOL = _value(float, lambda v: 1e-15 <= v < 1, "must lie in [1e-15, 1) (double precision cannot do better)")
+ATOL = _value(float, lambda v: 1e-20 <= v < 1, "must lie in [1e-20, 1) (CVODES fails at 1e-300: the error weights "
+              "overflow)")
+INTERVALS = _value(int, lambda v: MIN_INTERVALS <= v <= 4000, f"must be an integer in {MIN_INTERVALS}..4000 (fewer "
+                   "intervals over-determine the rest-to-rest NLP; 4000 is 10 x the refinement's cap)")
+DEGREE = _value(int, lambda v: 1 <= v <= 5, "must be an integer in 1..5")
+DASK_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?"                      # [scheme://]HOST[:PORT]
+                          r"(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)(?::(\d{1,5}))?")
+
+
+def _refuse(option: str, value, reason: str):
+    raise InputError(f"{option} = {_shown(value)}: {reason}")
+
+
+def _add_tolerances(parser) -> None:
+    parser.add_argument("--rtol", type=RTOL, default=1e-8, help="integrator relative tolerance (default 1e-8)")
+    parser.add_argument("--atol", type=ATOL, default=1e-10, help="integrator absolute tolerance (default 1e-10)")
+
+
+def _check_path(option: str, text: str, folder: bool) -> None:
+    """An output folder that can be made or written (``folder``), or an existing readable file."""
+    try:
+        path = Path(text)
+        if not folder:
+            if not (text.strip() and path.is_file() and os.access(path, os.R_OK)):
+                _refuse(option, text, "is not a readable file")
+            return
+        if not text.strip():
+            _refuse(option, text, "must name a folder")
+        for p in (path, *path.parents):
+            if p.exists():
+                if not p.is_dir():
+                    _refuse(option, text, f"{p} is a file, not a folder")
+                if not os.access(p, os.W_OK | os.X_OK):
+                    _refuse(option, text, f"cannot write in {p}")
+                return
+    except InputError:
+        raise
+    except (OSError, ValueError) as exc:        # a name too long, an embedded NUL, ...
+        _refuse(option, text, f"is not a usable path ({getattr(exc, 'strerror', None) or exc})")
+
+
+def _check_limits(args, scene) -> None:
+    """--vmax bounds the drive's input (V, or N m for a torque drive); --imax needs a motor circuit."""
+    kind = scene.drive.kind
+    if args.imax is not None and kind != "voltage":
+        _refuse("--imax", f"{args.imax:g}", f"has no meaning for a {kind} drive (scene {scene.name}: no motor "
+                "circuit in its model" + ("; --vmax bounds the hub torque [N m])" if kind == "torque" else ")"))
+    if args.vmax is not None and kind == "angle":
+        _refuse("--vmax", f"{args.vmax:g}", f"has no meaning for an angle drive (scene {scene.name}: the hub angle "
+                "is prescribed)")
+
+
+def _check_slew(args) -> None:
+    """The scene-dependent checks of ``flexarm slew``; ``args.robust`` becomes {field: (lo, hi)} (or None)."""
+    scene = load_scene(args.scene)
+    if scene.drive.kind == "angle":
+        _refuse("scene", args.scene, "has an angle drive: optimal slews need a voltage or torque drive")
+    _check_limits(args, scene)
+    _check_path("--out", args.out, folder=True)
+    if args.robust is not None:
+        args.robust = parse_robust(args.robust, scene)
+
+
+def _check_design(args) -> None:
+    scene = load_scene(args.scene)
+    _check_limits(args, scene)
+    _check_path("--out", args.out, folder=True)
+    if args.accel_fraction is not None and args.profile != "trapezoidal":
+        _refuse("--accel-fraction", f"{args.accel_fraction:g}", f"only the trapezoidal profile has one (--profile "
+                f"is {args.profile})")
+    if not args.time / MAX_SAMPLES <= args.dt <= args.time:
+        _refuse("--dt", f"{args.dt:g}", f"must lie in [T/1e6, T] = [{args.time / MAX_SAMPLES:g}, {args.time:g}] s "
+                "(at most 1e6 samples in input.csv)")
+    kw = {} if args.accel_fraction is None else {"accel_fraction": args.accel_fraction}
+    try:
+        _check_designable(scene, make_profile(args.profile, math.radians(args.angle_deg), args.time, **kw))
+    except InputError as exc:
+        _refuse("--profile", args.profile, str(exc).removeprefix(f"profile {args.profile}: "))
+
+
+def _check_simulate(args) -> None:
+    scene = load_scene(args.scene)
+    _check_path("--out", args.out, folder=True)
+    if args.input is None:
+        if args.hold != "linear":
+            _refuse("--hold", args.hold, "applies to an --input signal (the built-in manoeuvre is sampled for a "
+                    "linear hold)")
+        return
+    _check_path("--input", args.input, folder=False)
+    try:
+        DriveSignal.from_csv(args.input, scene.drive.kind, hold=args.hold)
+    except InputError as exc:
+        _refuse("--input", args.input, str(exc).removeprefix(f"input file {args.input}: "))
+
+
+def _check_study(args) -> None:
+    _check_path("study", args.study, folder=False)
+    _check_path("--out", args.out, folder=True)
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        _refuse("--workers", args.workers, f"must be an integer in 1..{MAX_WORKERS}")
+    if args.max_cases is not None and args.max_cases < 1:
+        _refuse("--max-cases", args.max_cases, "must be an integer >= 1")
+    if args.dask is None:
+        return
+    if args.workers is not None:
+        _refuse("--workers", args.workers, "excludes --dask (a Dask cluster sizes itself)")
+    if args.dask.startswith("local:"):
+        n = args.dask.removeprefix("local:")
+        if not (n.isdecimal() and 1 <= int(n) <= MAX_WORKERS):
+            _refuse("--dask", args.dask, f"local:N needs a worker count N in 1..{MAX_WORKERS}")
+    elif not ((m := DASK_ADDRESS.fullmatch(args.dask)) and (m[1] is None or 1 <= int(m[1]) <= 65535)):
+        _refuse("--dask", args.dask, "must be a scheduler address [tcp://]HOST[:PORT] (tls, ws, wss, ucx too) or "
+                "local:N")
+
+
+CHECKS = {"slew": _check_slew, "design": _check_design, "simulate": _check_simulate, "study": _check_study}
+
+
 def _add_slew_request(parser) -> None:
     """The arguments every slew command shares: scene, angle, time and the drive limits."""
     parser.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
-    parser.add_argument("--angle-deg", type=float, default=45.0, help="slew angle theta_T [deg] (default 45)")
-    parser.add_argument("--time", type=float, default=4.0, help="slew time T [s] (default 4)")
-    parser.add_argument("--vmax", type=float, help="input limit [V] (N m for a torque drive; default: the scene's)")
-    parser.add_argument("--imax", type=float, help="current limit [A] (default: the scene's)")
+    parser.add_argument("--angle-deg", type=ANGLE_DEG, default=45.0,
+                        help="slew angle theta_T [deg], either sign, 1e-3 <= |theta_T| <= 3600 (default 45)")
+    parser.add_argument("--time", type=TIME, default=4.0, help="slew time T [s], 1e-3 .. 500 (default 4)")
+    parser.add_argument("--vmax", type=LIMIT, help="input limit: voltage [V], or hub torque [N m] for a torque drive "
+                                                   "(default: the scene's)")
+    parser.add_argument("--imax", type=LIMIT, help="current limit [A], voltage drives only (default: the scene's)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="flexarm", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("presets", help="list the built-in scenes").set_defaults(func=_cmd_presets)
     show = sub.add_parser("show", help="print a scene and its derived figures")
@@ -199,31 +393,34 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
     sim.add_argument("--input", help="CSV with header: t and voltage | torque | theta,theta_dot,theta_ddot "
                      "(default: the rigid design of 45 deg in 4 s)")
-    sim.add_argument("--t-end", type=float, help="end time [s] (default: twice the input's last sample time)")
+    sim.add_argument("--t-end", type=T_END, help="end time [s], 1e-3 .. 1000 (default: twice the input's last "
+                                                 "sample time)")
     sim.add_argument("--out", default="flexarm-out/simulate", help="output folder (default flexarm-out/simulate)")
-    sim.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="interpolation between samples")
+    sim.add_argument("--hold", choices=("linear", "zoh"), default="linear",
+                     help="interpolation between the --input samples")
     sim.add_argument("--method", choices=("cvodes", "adams", "idas"), default="cvodes")
-    sim.add_argument("--rtol", type=float, default=1e-8)
-    sim.add_argument("--atol", type=float, default=1e-10)
+    _add_tolerances(sim)
     sim.set_defaults(func=_cmd_simulate)
     des = sub.add_parser("design", help="rigid inverse-dynamics design of a slew, verified on the flexible and rigid "
                                         "models over [0, 2T]")
     _add_slew_request(des)
     des.add_argument("--profile", choices=PROFILE_KINDS, default="cycloidal")
-    des.add_argument("--accel-fraction", type=float, help="acceleration fraction of the trapezoidal profile")
-    des.add_argument("--dt", type=float, default=1e-3, help="sample step of input.csv [s] (default 1 ms)")
+    des.add_argument("--accel-fraction", type=ACCEL_FRACTION,
+                     help="acceleration fraction of the trapezoidal profile, 0 < f <= 0.5")
+    des.add_argument("--dt", type=POSITIVE_TIME, default=1e-3,
+                     help="sample step of input.csv [s], T/1e6 .. T (default 1 ms)")
     des.add_argument("--out", required=True, help="output folder")
-    des.add_argument("--rtol", type=float, default=1e-8)
-    des.add_argument("--atol", type=float, default=1e-10)
+    _add_tolerances(des)
     des.set_defaults(func=_cmd_design)
     sl = sub.add_parser("slew", help="optimal slew (direct collocation) against rigid, ZV, ZVD and EI designs, each "
                                      "verified on the scene and on a higher-fidelity one")
     _add_slew_request(sl)
-    sl.add_argument("--robust", help="robust slew over parameter samples, e.g. EI=0.2,payload.mass=0.2 "
-                                     "(relative; absolute where the nominal value is 0)")
-    sl.add_argument("--K", type=int, help="collocation intervals (default: the first two modes resolved; refined "
-                                          "if verification asks)")
-    sl.add_argument("--degree", type=int, default=3, help="collocation degree 1..5 (default 3)")
+    sl.add_argument("--robust", help="robust slew over a band of scene fields: FIELD=REL (nominal x (1 +- REL)) or "
+                                     "FIELD=LO:HI (nominal x LO .. x HI), comma-separated, e.g. EI=0.64:1.44,"
+                                     "payload.mass=0.1 (absolute SI values where the nominal is 0; see ocp/robust.py)")
+    sl.add_argument("--K", type=INTERVALS, help="collocation intervals, 20 .. 4000 (default: the first two modes "
+                                                "resolved; refined if verification asks)")
+    sl.add_argument("--degree", type=DEGREE, default=3, help="collocation degree 1..5 (default 3)")
     sl.add_argument("--scheme", choices=("legendre", "radau"), default="legendre",
                     help="collocation points (default legendre)")
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")
@@ -241,6 +438,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        CHECKS.get(args.command, lambda _: None)(args)
         return args.func(args)
     except FlexarmError as exc:
         print(f"flexarm: error: {exc}", file=sys.stderr)

@@ -207,7 +207,9 @@ def _distinct(value: float, limit: float) -> str:
 
 def _limit_ratios(peaks: dict, vmax: float | None, imax: float | None) -> list[tuple[float, str]]:
     out = []
-    if vmax is not None:
+    if vmax is not None and peaks.get("voltage") is None:     # a torque drive: vmax bounds the hub torque
+        out.append((peaks["torque"] / vmax, f"{_distinct(peaks['torque'], vmax)} N m > vmax {vmax:g} N m"))
+    elif vmax is not None:
         out.append((peaks["voltage"] / vmax, f"{_distinct(peaks['voltage'], vmax)} V > vmax {vmax:g} V"))
     if imax is not None:
         out.append((peaks["current"] / imax, f"{_distinct(peaks['current'], imax)} A > imax {imax:g} A"))
@@ -218,16 +220,21 @@ def _validate_limits(scene: Scene, vmax, imax) -> None:
     for name, value in (("vmax", vmax), ("imax", imax)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise InputError(f"{name} = {value!r}: must be a positive limit")
-    if (vmax is not None or imax is not None) and scene.drive.kind != "voltage":
-        raise InputError(f"vmax/imax limit the motor of a voltage drive; scene {scene.name} has a "
-                         f"{scene.drive.kind} drive")
+    kind = scene.drive.kind
+    if imax is not None and kind != "voltage":
+        raise InputError(f"imax = {imax!r}: has no meaning for a {kind} drive (scene {scene.name}; only a voltage "
+                         "drive has a motor circuit in its model)")
+    if vmax is not None and kind == "angle":
+        raise InputError(f"vmax = {vmax!r}: has no meaning for an angle drive (scene {scene.name}: the hub angle is "
+                         "prescribed)")
 
 
 def check_limits(scene: Scene, design: RigidDesign, vmax: float | None = None,
                  imax: float | None = None) -> LimitCheck:
-    """Whether ``design`` keeps |V| <= vmax [V] and |i| <= imax [A] (None: no limit)."""
+    """Whether ``design`` keeps |V| <= vmax [V] and |i| <= imax [A] (None: no limit); on a torque drive vmax
+    bounds the hub torque [N m] and imax is an error (no motor circuit), on an angle drive both are."""
     _validate_limits(scene, vmax, imax)
-    peaks = {"voltage": design.peak_voltage, "current": design.peak_current}
+    peaks = {"torque": design.peak_torque, "voltage": design.peak_voltage, "current": design.peak_current}
     ratios = _limit_ratios(peaks, vmax, imax)
     return LimitCheck(all(r <= 1.0 for r, _ in ratios), max((r for r, _ in ratios), default=0.0),
                       tuple(text for r, text in ratios if r > 1.0))

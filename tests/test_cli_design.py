@@ -30,9 +30,20 @@ def test_infeasible_current_limit_exits_2_with_one_line_naming_the_shortest_time
     assert not out.exists()
 
 
-def test_limits_on_a_torque_drive_are_refused(tmp_path, capsys):
-    assert main(["design", "jsv-1m", "--time", "2", "--vmax", "10", "--out", str(tmp_path / "x")]) == 2
-    assert "voltage drive" in capsys.readouterr().err
+def test_torque_drive_limits_vmax_bounds_the_torque_and_imax_is_refused(tmp_path, capsys):
+    """The rule of ``slew`` too: on a torque drive --vmax is the hub torque bound [N m], --imax has no meaning.
+    jsv-1m (B = 0): the cycloidal peak torque of pi/4 in 2 s is J 2 pi theta_T / T^2 = 4.07 N m, so 1 mN m needs
+    T = 2 s sqrt(4.07 / 1e-3) = 127.7 s (rounded up to 4 digits by the message)."""
+    out = tmp_path / "x"
+    assert main(["design", "jsv-1m", "--time", "2", "--imax", "10", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("flexarm: error: --imax = 10: has no meaning for a torque drive (scene jsv-1m: no motor circuit "
+                   "in its model; --vmax bounds the hub torque [N m])")
+    assert main(["design", "jsv-1m", "--time", "2", "--vmax", "0.001", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs 4.07 N m > vmax 0.001 N m" in err[0]
+    assert "shortest feasible time for this profile is 127.7 s" in err[0]
+    assert not out.exists()
 
 
 def test_feasible_design_writes_input_trajectories_figures_and_summary(tmp_path, capsys):
