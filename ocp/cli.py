@@ -193,6 +193,9 @@ def _shown(text) -> str:
     return text if text.strip() and text.isprintable() else repr(text)
 
 
+_QUOTED = r"""('.*'|".*")"""     # a value in argparse's message: its repr
+
+
 def _one_line(message: str) -> str:
     """argparse's error message as ``<option> = <value>: <reason>``."""
     m = re.fullmatch(r"argument (\S+): (.*)", message, re.DOTALL)
@@ -200,12 +203,12 @@ def _one_line(message: str) -> str:
         option, rest = m.groups()
         if rest.startswith("= "):                       # from _value: value and reason already in place
             return f"{option} {rest}"
-        if c := re.fullmatch(r"invalid choice: (['"].*['"]) \(choose from (.*)\)", rest, re.DOTALL):
+        if c := re.fullmatch(rf"invalid choice: {_QUOTED} \(choose from (.*)\)", rest, re.DOTALL):
             return f"{option} = {_shown(ast.literal_eval(c[1]))}: must be one of {c[2].replace(chr(39), '')}"
-        if c := re.fullmatch(r"invalid (int|float) value: (['"].*['"])", rest, re.DOTALL):
+        if c := re.fullmatch(rf"invalid (int|float) value: {_QUOTED}", rest, re.DOTALL):
             kind = "an integer" if c[1] == "int" else "a number"
             return f"{option} = {_shown(ast.literal_eval(c[2]))}: must be {kind}"
-        if c := re.fullmatch(r"ignored explicit argument (['"].*['"])", rest, re.DOTALL):
+        if c := re.fullmatch(rf"ignored explicit argument {_QUOTED}", rest, re.DOTALL):
             return f"{option} = {_shown(ast.literal_eval(c[1]))}: takes no value"
         if rest.startswith("expected "):                # "expected one argument"
             return f"{option} = (missing): expects a value"
