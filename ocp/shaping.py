@@ -173,7 +173,7 @@ def _ei3_closed_form(V):
 _EI = _Family("EI", _ei_closed_form, "hump", 0, 2, 0.3)
 _EI2 = _Family("EI2", _ei2_closed_form, "zero", 2, 2, 0.3)
 _EI3 = _Family("EI3", _ei3_closed_form, "hump", 2, 4, 0.25)
-ZETA_STEP = 0.05       # continuation step in zeta: with the secant predictor, well inside hybr's basin
+ZETA_STEP = 0.05       # continuation step in zeta, with a secant predictor (0.1 fails for EI2, EI3 near 0.25)
 ZETA_STEP_MIN = 1e-4   # smallest step tried before the branch is declared ended
 
 
@@ -228,7 +228,7 @@ def _solve_family(family: _Family, zeta: float, V_tol: float) -> tuple[np.ndarra
     """Amplitudes (-) and times (undamped design periods) of the family's shaper for ``zeta > 0``.
 
     Continuation in zeta from the undamped closed form with a secant predictor; a step that does not converge
-    is halved (down to ZETA_STEP_MIN, below which the solution branch is taken to end: impulses merge).
+    is halved, down to ZETA_STEP_MIN, below which the branch of positive solutions is taken to end.
     """
     A0 = family.closed_form(V_tol)
     n = A0.size
@@ -305,7 +305,10 @@ def make_shaper(name: str, f_hz: float, zeta: float = 0.0, **options) -> Shaper:
 
 @dataclass(frozen=True)
 class Insensitivity:
-    """Band ``low .. high`` of f_actual / f_design (-) around 1 where the residual is <= ``tolerance`` (-)."""
+    """Band ``low .. high`` of f_actual / f_design (-) around 1 where the residual is <= ``tolerance`` (-).
+
+    ``high`` is ``inf`` when the residual provably stays below the tolerance at every higher frequency.
+    """
 
     low: float
     high: float
@@ -317,7 +320,7 @@ class Insensitivity:
         return self.high - self.low
 
 
-BAND_LIMIT = 4.0   # largest f_actual / f_design searched for the upper band edge
+BAND_LIMIT = 1e3   # f_actual / f_design beyond which an upper edge is no longer searched for
 
 
 def insensitivity(shaper: Shaper, tolerance: float = 0.05) -> Insensitivity:
@@ -325,9 +328,12 @@ def insensitivity(shaper: Shaper, tolerance: float = 0.05) -> Insensitivity:
 
     The residual is evaluated at the shaper's design damping ``zeta`` for f_actual = r f_design, walking out
     from r = 1 on a grid of 64 points per period of the fastest term of V(r) (so no excursion hides between
-    points), each edge then found by root bracketing to 1e-13. A band that does not contain r = 1 is empty
-    (width 0). Humps designed to touch the tolerance (EI family) count as inside: the test is made against
-    ``tolerance (1 + 1e-9)``, far above their round-off (1e-15) and far below any physical meaning.
+    points), each edge then found by root bracketing to 1e-13. The lower edge exists since V(0) = 1. Above the
+    design, a damped mode's residual tends to the last amplitude A_N: the walk stops at ``high = inf`` once the
+    bound ``A_N + sum_k A_k exp(-2 pi zeta r (t_N - t_k) f)`` (triangle inequality, decreasing in r) is below
+    the tolerance. A band that does not contain r = 1 is empty (width 0). Humps designed to touch the tolerance
+    (EI family) count as inside: a grid point is outside above ``tolerance (1 + 1e-9)``, far above their
+    round-off (1e-15) and far below any physical meaning; the edges are where V = tolerance.
     """
     if shaper.frequency_hz is None:
         raise _bad("frequency_hz", None, f"the {shaper.name} shaper has no design frequency")
@@ -337,20 +343,29 @@ def insensitivity(shaper: Shaper, tolerance: float = 0.05) -> Insensitivity:
     level = tolerance * (1.0 + 1e-9)
 
     def excess(r):
-        return _residuals(A, t, np.atleast_1d(r), zeta) - level
+        return _residuals(A, t, np.atleast_1d(r), zeta) - tolerance
 
-    if excess(1.0)[0] > 0.0:
-        return Insensitivity(1.0, 1.0, tolerance)
-    step = 1.0 / (64 * max(t[-1], 0.5))
-    edges = []
-    for r in (np.linspace(1.0, 0.0, math.ceil(1.0 / step) + 1),
-              np.linspace(1.0, BAND_LIMIT, math.ceil((BAND_LIMIT - 1.0) / step) + 1)):
-        out = np.flatnonzero(excess(r) > 0.0)
+    def edge(r):                       # first exit on the walk r (r[0] inside) where V = tolerance, or None
+        out = np.flatnonzero(excess(r) > level - tolerance)
         if out.size == 0:
-            raise _bad("tolerance", tolerance, f"the band reaches f_actual / f_design = {BAND_LIMIT}")
-        k = out[0]
-        edges.append(scipy.optimize.brentq(lambda x: excess(x)[0], r[k - 1], r[k], xtol=1e-13))
-    return Insensitivity(edges[0], edges[1], tolerance)
+            return None
+        inside = r[out[0] - 1]         # V <= level there; above the tolerance only on a hump touching it
+        return inside if excess(inside)[0] >= 0.0 else scipy.optimize.brentq(
+            lambda x: excess(x)[0], inside, r[out[0]], xtol=1e-13)
+
+    if excess(1.0)[0] > level - tolerance:
+        return Insensitivity(1.0, 1.0, tolerance)
+    n = math.ceil(64 * max(t[-1], 0.5))         # points per unit of r
+    low = edge(np.linspace(1.0, 0.0, n + 1))
+    r0 = 1.0
+    while r0 < BAND_LIMIT:
+        high = edge(np.linspace(r0, r0 + 1.0, n + 1))
+        if high is not None:
+            return Insensitivity(low, high, tolerance)
+        r0 += 1.0
+        if A[-1] + np.sum(A[:-1] * np.exp(-2 * math.pi * zeta * r0 * (t[-1] - t[:-1]))) <= level:
+            return Insensitivity(low, math.inf, tolerance)
+    raise _bad("tolerance", tolerance, f"no upper band edge below f_actual / f_design = {BAND_LIMIT:g}")
 
 
 def shape_signal(t: np.ndarray, y: np.ndarray, shaper: Shaper) -> tuple[np.ndarray, np.ndarray]:
