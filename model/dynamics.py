@@ -8,6 +8,10 @@ State layout (spec §8): ``[theta, q_1..q_N, theta_dot, q_1_dot..q_N_dot, curren
 theta [rad], q_i [-] (v = l Σ φ_i q_i), theta_dot [rad/s], q_i_dot [1/s], current [A].
 A rigid arm keeps ``[theta, theta_dot(, current)]``; a prescribed hub angle keeps ``[q, q_dot]``.
 Inputs: voltage [V] | torque [N m] | (theta [rad], theta_dot [rad/s], theta_ddot [rad/s^2]) by drive kind.
+
+The mechanics come in two exact forms (``FORMS``): the quadrature Lagrangian of ``model.lagrangian`` (the reference,
+every level) and the polynomial modal form of ``model.modal_form`` (LIN0, LIN, NL4); ``form="auto"`` takes the
+cheaper one for the structure (``model.modal_form.preferred_form``).
 """
 
 from __future__ import annotations
@@ -20,12 +24,16 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .lagrangian import energies
+from .errors import SceneError
+from .lagrangian import quadrature_mechanics
+from .modal_form import POLYNOMIAL_LEVELS, modal_mechanics, preferred_form
 from .modes import ModeSet, mode_set, quadrature_tables
 from .scene import Scene
 
 PARAM_NAMES = ("EI", "hub_inertia", "R_a", "L_a", "K_m", "K_b", "B", "gear_ratio", "efficiency", "damping")
 """Names of the parameter vector p, in order; units N m^2, kg m^2, ohm, H, N m/A, V s/rad, N m s/rad, -, -, -."""
+
+FORMS = ("auto", "modal", "quadrature")
 
 OUTPUT_UNITS = {"tip_deflection": "m", "tip_shortening": "m", "current": "A", "voltage": "V", "torque": "N m",
                 "energy": "J", "angular_momentum": "kg m^2/s", "vibration_energy": "J", "max_slope_sq": "-"}
@@ -91,19 +99,30 @@ class Model:
         return self.output_names.index(name)
 
 
-def build_model(scene: Scene) -> Model:
-    """The Model of a scene; Functions are built once per model structure and reused (see ``structure_key``)."""
-    return dataclasses.replace(_build_structure(structure_key(scene)), scene=scene, p=parameter_vector(scene))
+def build_model(scene: Scene, form: str = "auto") -> Model:
+    """The Model of a scene; Functions are built once per model structure and reused (see ``structure_key``).
+
+    form: how the arm's mechanics are built (``FORMS``): "modal" (polynomial, LIN0/LIN/NL4 only), "quadrature"
+    (the reference) or "auto" (the cheaper of the two for the structure). Both are the same equations to round-off.
+    """
+    if form not in FORMS:
+        raise SceneError("form", form, f"must be one of {FORMS}")
+    level = scene.model.level
+    if form == "modal" and level not in POLYNOMIAL_LEVELS:
+        raise SceneError("form", form, f"the {level} level is not polynomial: use the quadrature form")
+    if form == "auto":
+        form = preferred_form(level, scene.model.modes)
+    return dataclasses.replace(_build_structure(structure_key(scene), form), scene=scene, p=parameter_vector(scene))
 
 
 @functools.lru_cache(maxsize=64)
-def _build_structure(scene: Scene) -> Model:
+def _build_structure(scene: Scene, form: str) -> Model:
     fid = scene.model
     p = ca.SX.sym("p", len(PARAM_NAMES))
     P = dict(zip(PARAM_NAMES, ca.vertsplit(p)))
     if fid.rigid:
         return _rigid_model(scene, p, P)
-    return _flexible_model(scene, p, P)
+    return _flexible_model(scene, p, P, form)
 
 
 def _motor_force(scene: Scene, P: dict, thd, x_i, u_in):
@@ -160,7 +179,7 @@ def _rigid_model(scene: Scene, p, P) -> Model:
     return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), None, None)
 
 
-def _flexible_model(scene: Scene, p, P) -> Model:
+def _flexible_model(scene: Scene, p, P, form: str) -> Model:
     """LIN0, LIN, NL4, NLX with two-way or prescribed-hub coupling and any drive (spec §4, §6, §8)."""
     fid, arm = scene.model, scene.arm
     N = fid.modes
@@ -172,11 +191,12 @@ def _flexible_model(scene: Scene, p, P) -> Model:
     xd = ca.vertcat(thd, qd)
 
     # Mechanics: M(q) xdd + h(q, xd) = -dU/dx + Q; LIN0 keeps M(0) and the quadratic U of LIN.
-    en = energies(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"])
-    M, h = _inertia_terms(en, q, qd, thd, xd)
+    mechanics = modal_mechanics if form == "modal" else quadrature_mechanics
+    en = mechanics(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"])
+    M = en.M
     zeros_q = ca.SX.zeros(N)
     M0 = ca.substitute(M, q, zeros_q)
-    K0 = ca.substitute(ca.hessian(en.U, q)[0], q, zeros_q)
+    K0 = ca.substitute(ca.jacobian(en.grad_U, q), q, zeros_q)
     if level == "LIN0":
         M = M0
         T = 0.5 * ca.dot(xd, ca.mtimes(M0, xd))
@@ -184,7 +204,7 @@ def _flexible_model(scene: Scene, p, P) -> Model:
         b = ca.vertcat(0, -ca.mtimes(K0, q))
     else:
         T, U = en.T, en.U
-        b = -h - ca.vertcat(0, ca.gradient(U, q))
+        b = -en.h - ca.vertcat(0, en.grad_U)
 
     omega = ca.DM(modes.P**2) * ca.sqrt(P["EI"] / (arm.rho * arm.length**4))
     Qq = -2 * P["damping"] * omega * arm.mass * arm.length**2 * qd
@@ -209,7 +229,7 @@ def _flexible_model(scene: Scene, p, P) -> Model:
         Tm, cur, volt, di = _motor_force(scene, P, thd, i, u[0])
         Qth = Tm - P["B"] * thd
         if fid.coupling:
-            xdd = ca.solve(M, b + ca.vertcat(Qth, Qq))
+            xdd = _solve_spd(M, b + ca.vertcat(Qth, Qq))
             thdd, qdd = xdd[0], xdd[1:]
         else:                                           # PRESCRIBED-HUB: theta follows the rigid model
             thdd = Qth / M0[0, 0]
@@ -233,27 +253,34 @@ def _flexible_model(scene: Scene, p, P) -> Model:
     return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), modes, lin)
 
 
-def _inertia_terms(en, q, qd, thd, xd):
-    """Mass matrix M(q) and velocity terms h(q, xd) of the kinetic energy, by AD of the point velocities.
+def _solve_spd(M, b):
+    """M^-1 b for the symmetric positive definite mass matrix M (N+1, N+1) of [theta; q], eliminating the q rows
+    first and theta last: with LIN0's constant M_qq everything but the last pivot then folds into constants."""
+    n = M.shape[0]
+    order = list(range(1, n)) + [0]
+    x = _ldl_solve(M[order, order], b[order])
+    return ca.vertcat(*[x[order.index(k)] for k in range(n)])
 
-    These are Kane's form of the Euler–Lagrange equations of T = ½ Σ m |V|² + ½ Σ J ω² (identical to
-    d/dt dT/dxd - dT/dx, see tests): with A = dV/dxd (AD), the inertial acceleration of a point is
-    A xdd + (dA/dt) xd + theta_dot x V (the arm frame turns at theta_dot), so that
-    M = Aᵀ m A + Bᵀ J B and h = Aᵀ m ((dA/dt) xd + theta_dot x V) + Bᵀ J (dB/dt) xd, with B = dω/dxd.
-    This avoids second derivatives of the Lagrangian and keeps the expression graph small.
-    """
-    V = en.velocities
-    v = ca.vec(V)                                     # [Vx_1, Vy_1, Vx_2, Vy_2, ...]
-    m = ca.DM(np.repeat(en.masses, 2))
-    A = ca.jacobian(v, xd)
-    acc = ca.jtimes(v, q, qd) + ca.vec(ca.vertcat(-thd * V[1, :], thd * V[0, :]))
-    B = ca.jacobian(en.rates, xd)
-    J = en.inertias
-    M = ca.mtimes(A.T, A * ca.repmat(m, 1, A.shape[1])) + ca.mtimes(B.T, B * ca.repmat(J, 1, B.shape[1]))
-    h = ca.mtimes(A.T, m * acc) + ca.mtimes(B.T, J * ca.jtimes(en.rates, q, qd))
-    return M, h
+
+def _ldl_solve(A, b):
+    """A^-1 b for a symmetric positive definite SX matrix A (n, n) by LDLᵀ without pivoting (stable for SPD;
+    fewer operations than casadi.solve's QR)."""
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    d = [None] * n
+    for j in range(n):
+        d[j] = A[j, j] - sum((L[j][k] ** 2 * d[k] for k in range(j)), ca.SX(0))
+        for i in range(j + 1, n):
+            L[i][j] = (A[i, j] - sum((L[i][k] * L[j][k] * d[k] for k in range(j)), ca.SX(0))) / d[j]
+    y = [None] * n
+    for i in range(n):
+        y[i] = b[i] - sum((L[i][k] * y[k] for k in range(i)), ca.SX(0))
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = y[i] / d[i] - sum((L[k][i] * x[k] for k in range(i + 1, n)), ca.SX(0))
+    return ca.vertcat(*x)
 
 
 def _flex_rows(M, b, Qq, thdd):
     """q_ddot from the q rows with the hub acceleration given: M_qq q_ddot = b_q + Q_q - M_q,theta theta_ddot."""
-    return ca.solve(M[1:, 1:], b[1:] + Qq - M[1:, 0] * thdd)
+    return _ldl_solve(M[1:, 1:], b[1:] + Qq - M[1:, 0] * thdd)

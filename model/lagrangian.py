@@ -3,7 +3,8 @@
 Everything is written once for the flexible levels LIN, NL4 and NLX; the level only picks the shortening function
 ``f``, the curvature and the root-spring and payload-rotation forms. Integrals over the span use the Gauss rule of
 the quadrature tables; the cumulative shortening integral u(ζ_k) = l ∫_0^ζ_k f(v_s) dχ uses the spectral
-integration matrix ``C`` of those tables (the cheaper variant of the nested rule in spec §6.1).
+integration matrix ``C`` of those tables (the cheaper variant of the nested rule in spec §6.1). This quadrature
+form is the reference of every level; ``model.modal_form`` expands the polynomial levels into monomials.
 
 Symbols (SX column vectors): ``q`` and ``qd`` (N,) modal coordinates and rates (dimensionless, 1/s),
 ``thd`` hub rate [rad/s]; parameters ``EI`` [N m^2] and ``I_H`` (hub + rotor inertia) [kg m^2].
@@ -18,6 +19,23 @@ import numpy as np
 
 from .modes import QuadratureTables
 from .scene import Scene
+
+
+@dataclass(frozen=True)
+class Mechanics:
+    """The mechanics of one configuration as SX, for x = [theta; q] and xd = [theta_dot; q_dot]:
+    M xdd + h = -[0; grad_U] + Q. T, U [J]; M (N+1, N+1) [kg m^2] (hub inertia included); h (N+1,) velocity
+    terms [N m]; grad_U (N,) = dU/dq [J]; tip_deflection v(l) [m]; tip_shortening u(l) [m]; max_slope_sq the
+    largest v_s^2 over the quadrature nodes."""
+
+    T: ca.SX
+    U: ca.SX
+    M: ca.SX
+    h: ca.SX
+    grad_U: ca.SX
+    tip_deflection: ca.SX
+    tip_shortening: ca.SX
+    max_slope_sq: ca.SX
 
 
 @dataclass(frozen=True)
@@ -110,4 +128,39 @@ def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_
         U += 0.5 * K_t * psi_0**2
 
     return Energies(T=T, U=U, velocities=V, masses=masses, rates=rates, inertias=inertias, tip_deflection=v_t, tip_shortening=u_t, tip_slope=slope_t,
-                    max_slope_sq=ca.mmax(vs * vs))
+                    max_slope_sq=max_slope_sq(tab, q))
+
+
+def max_slope_sq(tab: QuadratureTables, q) -> ca.SX:
+    """max over the quadrature nodes of v_s^2 (the validity measure of every flexible level)."""
+    vs = ca.mtimes(ca.DM(tab.dphi), q)
+    return ca.mmax(vs * vs)
+
+
+def quadrature_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Mechanics:
+    """Mechanics of level "LIN", "NL4" or "NLX" from the quadrature energies and Kane's form (_inertia_terms)."""
+    en = energies(scene, tab, level, q, qd, thd, EI, I_H)
+    M, h = _inertia_terms(en, q, qd, thd, ca.vertcat(thd, qd))
+    return Mechanics(T=en.T, U=en.U, M=M, h=h, grad_U=ca.gradient(en.U, q), tip_deflection=en.tip_deflection,
+                     tip_shortening=en.tip_shortening, max_slope_sq=en.max_slope_sq)
+
+
+def _inertia_terms(en, q, qd, thd, xd):
+    """Mass matrix M(q) and velocity terms h(q, xd) of the kinetic energy, by AD of the point velocities.
+
+    These are Kane's form of the Euler–Lagrange equations of T = ½ Σ m |V|² + ½ Σ J ω² (identical to
+    d/dt dT/dxd - dT/dx, see tests): with A = dV/dxd (AD), the inertial acceleration of a point is
+    A xdd + (dA/dt) xd + theta_dot x V (the arm frame turns at theta_dot), so that
+    M = Aᵀ m A + Bᵀ J B and h = Aᵀ m ((dA/dt) xd + theta_dot x V) + Bᵀ J (dB/dt) xd, with B = dω/dxd.
+    This avoids second derivatives of the Lagrangian and keeps the expression graph small.
+    """
+    V = en.velocities
+    v = ca.vec(V)                                     # [Vx_1, Vy_1, Vx_2, Vy_2, ...]
+    m = ca.DM(np.repeat(en.masses, 2))
+    A = ca.jacobian(v, xd)
+    acc = ca.jtimes(v, q, qd) + ca.vec(ca.vertcat(-thd * V[1, :], thd * V[0, :]))
+    B = ca.jacobian(en.rates, xd)
+    J = en.inertias
+    M = ca.mtimes(A.T, A * ca.repmat(m, 1, A.shape[1])) + ca.mtimes(B.T, B * ca.repmat(J, 1, B.shape[1]))
+    h = ca.mtimes(A.T, m * acc) + ca.mtimes(B.T, J * ca.jtimes(en.rates, q, qd))
+    return M, h

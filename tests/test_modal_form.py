@@ -1,0 +1,139 @@
+"""The polynomial modal form (model.modal_form) against the quadrature form (model.lagrangian), the reference.
+
+Both forms build the same Lagrangian on the same quadrature tables: one evaluates the sums node by node, the other
+expanded into monomials of q, q_dot, theta_dot once. So they must agree to round-off in everything a model gives:
+the ode, every output (energy, angular momentum, tip deflection and shortening, ...) and the linearisation
+(M0, K0), at any state, on every preset and polynomial level, for N = 1..8.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from model.dynamics import build_model
+from model.errors import SceneError
+from model.modal_form import MODAL_MAX_MODES, Polynomial, preferred_form
+from model.modes import quadrature_tables
+from model.scene import load_scene, preset_names
+
+LEVELS = {"LIN0": dict(shortening="none", linearized=True), "LIN": dict(shortening="none"),
+          "NL4": dict(shortening="quartic")}
+
+# Tolerance 1e-12 relative to the largest entry of each compared vector: the two forms are the same finite sums in
+# a different order (node by node vs. collapsed monomials, ~1e3 terms), so they differ by round-off, ~1e-16 times
+# the number of terms times the conditioning of M (observed <= 1e-13). The states are large on purpose (slopes up
+# to 0.4, where q^8 ~ 1e-4 of q^0): a missing or wrong coefficient of even the highest-degree terms of NL4 (the
+# degree-8 shortening-squared remainder, relative ~1e-7 there) fails by orders of magnitude.
+RTOL = 1e-12
+
+
+def random_states(model, rng, count: int, slope: float = 0.4):
+    """Random states: q in a random direction scaled so that max |v_s| over the nodes is `slope`, q_dot so that
+    max |v_s_dot| is 10 slope [1/s]; |theta| <= 3 rad, |theta_dot| <= 3 rad/s, |current| <= 5 A."""
+    tab = quadrature_tables(model.modes)
+    N, names = model.n_modes, model.state_names
+    out = []
+    for _ in range(count):
+        x = np.zeros(model.nx)
+        q, qd = rng.normal(size=N), rng.normal(size=N)
+        q *= slope / np.abs(tab.dphi @ q).max()
+        qd *= 10 * slope / np.abs(tab.dphi @ qd).max()
+        x[[names.index(f"q{k + 1}") for k in range(N)]] = q
+        x[[names.index(f"q{k + 1}_dot") for k in range(N)]] = qd
+        for name, bound in (("theta", 3.0), ("theta_dot", 3.0), ("current", 5.0)):
+            if name in names:
+                x[names.index(name)] = rng.uniform(-bound, bound)
+        out.append(x)
+    return out
+
+
+def assert_close(a, b, what):
+    a, b = np.asarray(a, dtype=float).ravel(), np.asarray(b, dtype=float).ravel()
+    scale = np.abs(b).max()
+    np.testing.assert_allclose(a, b, rtol=0, atol=RTOL * scale, err_msg=what)
+
+
+def check_forms_agree(scene, seed: int = 0):
+    modal, quad = build_model(scene, form="modal"), build_model(scene, form="quadrature")
+    assert modal.state_names == quad.state_names and modal.output_names == quad.output_names
+    for got, want, name in zip(modal.linearization(modal.p), quad.linearization(quad.p), ("M0", "K0")):
+        assert_close(got, want, name)
+    rng = np.random.default_rng(seed)
+    for x in random_states(modal, rng, 4):
+        u = rng.uniform(-2, 2, modal.nu)
+        assert_close(modal.ode(x, u, modal.p), quad.ode(x, u, quad.p), f"ode at {x}")
+        y_m, y_q = (np.array(m.output(x, u, m.p)).ravel() for m in (modal, quad))
+        for k, name in enumerate(modal.output_names):     # each output on its own scale
+            if np.isfinite(y_q[k]):
+                assert abs(y_m[k] - y_q[k]) <= RTOL * abs(y_q[k]) + 1e-300, (name, y_m[k], y_q[k])
+
+
+FAST = [(name, level, N) for name in preset_names() for level in LEVELS for N in (1, 3)]
+FULL = [(name, level, N) for name in preset_names() for level in LEVELS for N in (2, 4, 5, 6, 7, 8)]
+
+
+@pytest.mark.parametrize("name,level,N", FAST)
+def test_modal_form_equals_quadrature_form(name, level, N):
+    check_forms_agree(load_scene(name).with_model(modes=N, **LEVELS[level]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name,level,N", FULL)
+def test_modal_form_equals_quadrature_form_all_modes(name, level, N):
+    check_forms_agree(load_scene(name).with_model(modes=N, **LEVELS[level]))
+
+
+@pytest.mark.parametrize("drive,coupling", [("torque", True), ("angle", True), ("torque", False)])
+def test_modal_form_equals_quadrature_form_every_drive(drive, coupling):
+    """The drives and the prescribed hub use the same mechanics; em-payload (tip mass and rotary inertia), a
+    root spring and an attachment angle, so that every term of the Lagrangian is present."""
+    scene = (load_scene("em-payload").replace("drive.kind", drive).replace("root.K_e", 5.0)
+             .replace("root.attachment_deg", 30.0).with_model(modes=2, shortening="quartic", coupling=coupling))
+    check_forms_agree(scene, seed=1)
+
+
+def test_auto_form_is_the_cheaper_one_and_shares_the_cache():
+    """form="auto" takes the modal form up to MODAL_MAX_MODES and the quadrature form above; NLX is never
+    polynomial. The chosen Function is the cached one of that form."""
+    scene = load_scene("em-cantilever").with_model(modes=2)
+    assert build_model(scene).ode is build_model(scene, form="modal").ode
+    assert preferred_form("NL4", MODAL_MAX_MODES["NL4"]) == "modal"
+    assert preferred_form("NL4", MODAL_MAX_MODES["NL4"] + 1) == "quadrature"
+    assert preferred_form("NLX", 1) == "quadrature"
+    nlx = scene.with_model(shortening="exact")
+    assert build_model(nlx).ode is build_model(nlx, form="quadrature").ode
+    with pytest.raises(SceneError, match="form"):
+        build_model(nlx, form="modal")
+    with pytest.raises(SceneError, match="form"):
+        build_model(scene, form="fast")
+
+
+def test_modal_form_is_cheaper_where_it_is_chosen():
+    """The point of the modal form: fewer instructions in the ode (em-cantilever NL4, 1 and 3 modes, where the
+    quadrature form had 3,920 and 12,533 before it), and far fewer for LIN0 and LIN."""
+    base = load_scene("em-cantilever")
+    for level, N in (("NL4", 1), ("NL4", 3), ("LIN", 3), ("LIN0", 3)):
+        scene = base.with_model(modes=N, **LEVELS[level])
+        modal, quad = (build_model(scene, form=f).ode.n_instructions() for f in ("modal", "quadrature"))
+        assert modal < quad / 2, (level, N, modal, quad)
+    assert build_model(base.with_model(modes=1)).ode.n_instructions() <= 500
+
+
+def test_polynomial_algebra():
+    """Products, derivatives, time derivatives and integrals of Polynomials against direct evaluation."""
+    def value(p, z):
+        return p.coefficients.T @ np.prod(z ** p.exponents, axis=1)
+
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=3)                     # [q1, q1_dot, theta_dot] for one mode
+    nodes = rng.normal(size=4)
+    a = Polynomial.variable(3, 0, nodes) * Polynomial.variable(3, 0) + Polynomial.variable(3, 2, 2.0)
+    b = Polynomial.variable(3, 0) * Polynomial.variable(3, 0) * Polynomial.variable(3, 0) - 1.5
+    np.testing.assert_allclose(value(a * b, z), value(a, z) * value(b, z), rtol=1e-14)
+    np.testing.assert_allclose(value((a * b).derivative(0), z),
+                               (2 * nodes * z[0]) * value(b, z) + value(a, z) * 3 * z[0] ** 2, rtol=1e-13)
+    np.testing.assert_allclose(value(b.rate(1), z), 3 * z[0] ** 2 * z[1], rtol=1e-14)
+    w = rng.uniform(size=4)
+    np.testing.assert_allclose(value(a.inner(a, w), z), w @ value(a, z) ** 2, rtol=1e-14)
+    np.testing.assert_allclose(value(a.integral(w), z), w @ value(a, z), rtol=1e-14)
+    assert len(b - b) == 0
