@@ -243,8 +243,8 @@ def test_damped_durations():
         for make, n in ((zv, 0.5), (mzv, 0.75), (zvd, 1.0)):
             assert make(F, zeta).duration == pytest.approx(n * T_d, rel=1e-14)
         assert ei(F, zeta).duration < T_d
-        for make, n in ((ei, 1.0), (ei2, 1.5), (ei3, 2.0)):
-            assert make(F, min(zeta, 0.25)).duration == pytest.approx(n / F, rel=0.03)
+        for make, n, z in ((ei, 1.0, zeta), (ei2, 1.5, zeta), (ei3, 2.0, min(zeta, 0.25))):
+            assert make(F, z).duration == pytest.approx(n / F, rel=0.03)
 
 
 def test_make_shaper_builds_every_name():
