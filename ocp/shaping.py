@@ -13,9 +13,9 @@ with it excites the design mode with (nearly) no residual vibration. Conventions
 
   - EI: 3 impulses; a hump of height ``V_tol`` at the design frequency, zeros at two frequencies around it.
     Undamped: ``A = [(1+V)/4, (1-V)/2, (1+V)/4]`` at ``[0, T/2, T]``. Damped, the last impulse comes a little
-    before ``T_d`` (0.977 T_d at zeta = 0.3). Singhose's curve fits instead pin it at ``T_d`` and drop the zero
-    slope: their hump drifts below the design frequency and above ``V_tol`` (0.0502 at 0.989 f for
-    zeta = 0.2), which splits a band measured at ``V_tol``.
+    before ``T_d`` (0.977 T_d at zeta = 0.3). Singhose's curve fits are of another formulation, which pins it
+    at ``T_d`` and drops the zero slope; solved exactly, its hump drifts below the design frequency and above
+    ``V_tol`` (0.0502 at 0.989 f for zeta = 0.2), which splits a band measured at ``V_tol``.
   - EI2 (two-hump): 4 impulses; zero at the design frequency, humps of height ``V_tol`` below and above it,
     zeros beyond the humps. Undamped: ``A = [a, 1/2 - a, 1/2 - a, a]`` at ``[0, T/2, T, 3T/2]``,
     ``a = (3X^2 + 2X + 3V^2) / (16 X)``, ``X = (V^2 (sqrt(1 - V^2) + 1))^(1/3)``.
@@ -260,7 +260,8 @@ def _ei_family(family: _Family, f_hz: float, zeta: float, V_tol: float) -> Shape
     if zeta > family.zeta_max:
         raise _bad("zeta", zeta, f"the {family.name} shaper is solved and tested for zeta <= {family.zeta_max}")
     if zeta == 0.0:
-        A, t = family.closed_form(V_tol), 0.5 * np.arange(len(family.closed_form(V_tol)))
+        A = family.closed_form(V_tol)
+        t = 0.5 * np.arange(A.size)
     else:
         A, t = _solve_family(family, float(zeta), float(V_tol))
     return Shaper(family.name, A, t / f_hz, f_hz, zeta)
