@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from model.analysis import coupled_frequencies
+from model.analysis import coupled_frequencies, drive_modes
 from model.dynamics import build_model
 from model.scene import load_scene
 from model.simulate import Trajectory
@@ -72,13 +72,21 @@ def em_runs():
 
 def test_current_spectrum_shows_the_tip_vibration_frequency(em_runs):
     """The electromechanical paper's claim: the armature current's dominant residual frequency equals the tip
-    deflection's (within the 1/T FFT resolution), and both are the coupled (free-hub) arm frequency."""
+    deflection's, and both are the frequency the arm rings with after the slew: the first mode of the
+    drive-connected linearisation at rest (motor short-circuited through R_a), not the free-hub one.
+
+    Tolerances follow the estimators, not the 1/T = 0.25 Hz FFT bin: the Hann-windowed, zero-padded, parabolically
+    interpolated peak of a 32-period sinusoid is biased by far less than 1e-3 bins (measured 3e-6 Hz), so 1e-4 Hz;
+    that separates the drive-connected frequency from the free-hub one (3e-3 Hz apart here). The zero-crossing
+    estimate counts half periods over the window, about 32 periods of a decaying mode: 1e-2 Hz (measured 5e-3)."""
     scene, _, flex, _ = em_runs
     m = flex.metrics
-    assert abs(m.current_residual_frequency_hz - m.residual_frequency_hz) < 1 / T
-    f_coupled = coupled_frequencies(build_model(scene))[0] / (2 * math.pi)
-    assert abs(m.residual_frequency_hz - f_coupled) < 1 / T
-    assert abs(m.residual_frequency_zc_hz - m.residual_frequency_hz) < 1 / T
+    assert abs(m.current_residual_frequency_hz - m.residual_frequency_hz) < 1e-4
+    model = build_model(scene)
+    f_ring = drive_modes(model).frequency_hz[0]
+    assert abs(m.residual_frequency_hz - f_ring) < 1e-4
+    assert abs(m.residual_frequency_hz - coupled_frequencies(model)[0] / (2 * math.pi)) > 5e-4
+    assert abs(m.residual_frequency_zc_hz - m.residual_frequency_hz) < 1e-2
 
 
 def test_flexible_model_does_not_end_at_target_but_rigid_does(em_runs):
