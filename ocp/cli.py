@@ -275,6 +275,8 @@ def _add_tolerances(parser) -> None:
 
 def _check_path(option: str, text: str, folder: bool) -> None:
     """An output folder that can be made or written (``folder``), or an existing readable file."""
+    if "\0" in text:                             # no OS path holds one (pathlib would only answer False)
+        _refuse(option, text, "contains a NUL character")
     try:
         path = Path(text)
         if not folder:
@@ -292,7 +294,7 @@ def _check_path(option: str, text: str, folder: bool) -> None:
                 return
     except InputError:
         raise
-    except (OSError, ValueError) as exc:        # a name too long, an embedded NUL, ...
+    except (OSError, ValueError) as exc:        # a name too long, ...
         _refuse(option, text, f"is not a usable path ({getattr(exc, 'strerror', None) or exc})")
 
 
@@ -300,8 +302,9 @@ def _check_limits(args, scene) -> None:
     """--vmax bounds the drive's input (V, or N m for a torque drive); --imax needs a motor circuit."""
     kind = scene.drive.kind
     if args.imax is not None and kind != "voltage":
-        _refuse("--imax", f"{args.imax:g}", f"has no meaning for a {kind} drive (scene {scene.name}: no motor "
-                "circuit in its model" + ("; --vmax bounds the hub torque [N m])" if kind == "torque" else ")"))
+        _refuse("--imax", f"{args.imax:g}", f"has no meaning for {'an' if kind == 'angle' else 'a'} {kind} drive "
+                f"(scene {scene.name}: no motor circuit in its model"
+                + ("; --vmax bounds the hub torque [N m])" if kind == "torque" else ")"))
     if args.vmax is not None and kind == "angle":
         _refuse("--vmax", f"{args.vmax:g}", f"has no meaning for an angle drive (scene {scene.name}: the hub angle "
                 "is prescribed)")
