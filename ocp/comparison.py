@@ -27,22 +27,42 @@ DESIGNS = ("rigid", "zv", "zvd", "ei", "optimal")
 
 @dataclass(eq=False)
 class Design:
-    """One verified design: its drive signal, the verification on the scene and on the high-fidelity scene."""
+    """One verified design: its drive signal, the verification on the scene and on the high-fidelity scene, and
+    their verdicts against the request (``ocp.verify.Verification.verdict``: the same for every design; the
+    solver's status is part of the optimal design's). ``within_limits`` is the scene's limit verdict; ``tuning``
+    the shaper's design mode ({"shaper_frequency_hz", "shaper_damping"}) of a shaped baseline."""
 
     name: str
     signal: DriveSignal
     same: Verification
     high_fidelity: Verification
-    within_limits: bool
+    verdicts: dict
+    tuning: dict
+
+    @property
+    def within_limits(self) -> bool:
+        return self.verdicts["same"].limits.within_limits
+
+    @property
+    def verified(self) -> bool:
+        """Did what was asked, re-simulated on the scene and on the high-fidelity scene."""
+        return all(v.ok for v in self.verdicts.values())
+
+    @property
+    def verdict_failure(self) -> str:
+        return "; ".join(f"{'high fidelity' if k == 'high_fidelity' else 'scene'}: {v.reason}"
+                         for k, v in self.verdicts.items() if not v.ok)
 
     def entry(self) -> dict:
         s, h = self.same, self.high_fidelity
         return {"residual_amplitude": s.metrics.residual_amplitude, "angle_error": s.metrics.angle_error_T,
                 "peak_voltage": s.peak_voltage, "peak_current": s.peak_current, "peak_torque": s.peak_torque,
-                "within_limits": bool(self.within_limits),
+                "within_limits": bool(self.within_limits), "verified": self.verified,
+                "verdict_failure": self.verdict_failure, **self.tuning,
                 "high_fidelity_residual_amplitude": h.metrics.residual_amplitude,
                 "high_fidelity_angle_error": h.metrics.angle_error_T,
-                "high_fidelity": h.to_dict(), "model": s.to_dict()}
+                "high_fidelity": h.to_dict(), "model": s.to_dict(),
+                "verdict": {k: v.to_dict() for k, v in self.verdicts.items()}}
 
 
 @dataclass(eq=False)
@@ -112,7 +132,7 @@ class Comparison:
                  f"({self.scene.drive.kind} drive, limits {self.vmax} {unit}, {self.imax} A); high fidelity: "
                  f"{self.hifi.model.modes} modes, {self.hifi.model.shortening} shortening",
                  f"  {'design':<8} {'residual [m]':>13} {'% of rigid':>10} {'hifi res. [m]':>13} {'% of rigid':>10} "
-                 f"{'angle err':>10} {'peak ' + unit:>9} {'peak A':>8} {'limits':>7}"]
+                 f"{'angle err':>10} {'peak ' + unit:>9} {'peak A':>8} {'limits':>7} {'verified':>8}"]
         for name, d in self.designs.items():
             e = d.entry()
             pk = e["peak_voltage"] if self.input_column == "voltage" else e["peak_torque"]
@@ -121,24 +141,32 @@ class Comparison:
                    for w in ("same", "high_fidelity")]
             lines.append(f"  {name:<8} {e['residual_amplitude']:>13.4g} {pct[0]:>10.3g} "
                          f"{e['high_fidelity_residual_amplitude']:>13.4g} {pct[1]:>10.3g} {e['angle_error']:>10.2g} "
-                         f"{pk:>9.4g} {cur:>8} {'ok' if e['within_limits'] else 'BROKEN':>7}")
+                         f"{pk:>9.4g} {cur:>8} {'ok' if e['within_limits'] else 'BROKEN':>7} "
+                         f"{'yes' if d.verified else 'NO':>8}")
         lines.append(f"  optimal: {r.solver} {r.status}, {r.iterations} iterations, {r.solve_time_s:.3g} s "
                      f"(K = {r.K}, {r.scheme} degree {r.degree}, electrical pole {r.electrical}"
-                     + (f", robust over {r.robust}" if r.robust else "") + ")" + (f"; {r.note}" if r.note else ""))
+                     + (f", robust over {r.robust}" if r.robust else "") + ")"
+                     + ("" if r.mesh_resolved else "; MESH UNDER-RESOLVED") + (f"; {r.note}" if r.note else ""))
+        for name, d in self.designs.items():
+            if not d.verified:
+                lines.append(f"  {name} not verified: {d.verdict_failure}")
         return "\n".join(lines)
 
 
 def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult) -> Comparison:
     """Verify the baselines of the request and collect them with the (already verified) optimal ``result``."""
     hifi = high_fidelity(scene)
+    vmax, imax = result.vmax, result.imax
     designs = {}
     for name, b in baselines(scene, theta_T, T, vmax, imax).items():
         known = result.rigid_verification if name == "rigid" and _same_signal(result.rigid_signal, b.signal) else {}
-        designs[name] = Design(name, b.signal, known.get("same") or verify(scene, b.signal, T, theta_T),
-                               known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T), b.within_limits)
+        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T),
+                "high_fidelity": known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)}
+        designs[name] = Design(name, b.signal, runs["same"], runs["high_fidelity"],
+                               {k: v.verdict(vmax, imax) for k, v in runs.items()}, b.tuning)
     v = result.verification
-    designs["optimal"] = Design("optimal", result.signal, v["same"], v["high_fidelity"], result.within_limits)
-    return Comparison(scene, hifi, theta_T, T, result.vmax, result.imax, designs, result)
+    designs["optimal"] = Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})
+    return Comparison(scene, hifi, theta_T, T, vmax, imax, designs, result)
 
 
 def _same_signal(a: DriveSignal | None, b: DriveSignal) -> bool:

@@ -24,20 +24,30 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from model.analysis import coupled_frequencies
+from model.analysis import coupled_frequencies, drive_modes
 from model.dynamics import build_model
-from model.errors import InfeasibleSlew, InputError, SolverFailed
+from model.errors import FlexarmError, InfeasibleSlew, InputError, SolverFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, simulate
 from ocp.collocation import CollocationSolution, Options, intervals_for, transcribe
 from ocp.inverse import peak_values, rigid_design
 from ocp.profiles import make_profile
-from ocp.shaping import ei, shaped_profile, zv, zvd
-from ocp.verify import collocation_mismatch, high_fidelity, verify
+from ocp.shaping import make_shaper, shaped_profile
+from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify, verify_band
 
 ELECTRICAL = ("auto", "keep", "eliminate")
-ROBUST_STEPS = (-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0)
-"""Robust samples along each field of the box, as multiples of its fraction (see ``_sample_scenes``)."""
+ROBUST_POINTS = 9
+"""Robust samples along each field of the band, evenly spaced from its lo to its hi (see ``_sample_scenes``)."""
+MAX_K = 400
+"""Most collocation intervals of the default mesh and its refinement; beyond, the degree is raised (DEGREES)."""
+DEGREES = (3, 4, 5)
+"""Collocation degrees of the default mesh and its refinement, lowest first."""
+BAND_POINTS, BAND_RANDOM_POINTS = 41, 200
+"""A robust slew is checked on the scene at BAND_POINTS evenly spaced values of each field of its band (the other
+fields nominal) and, with several fields, at BAND_RANDOM_POINTS random points of the whole band."""
+HIFI_BAND_POINTS = 5
+"""... and on the high-fidelity scene at HIFI_BAND_POINTS values a field (and as many random points): a 6-mode
+exact-shortening simulation costs ~30 s in CasADi's virtual machine, 40x the scene's."""
 REFINE_TOL = 1e-4
 """Refine the mesh while the re-simulated vibration energy at T is above this fraction of the rigid design's
 (an amplitude of 1 % of the rigid residual), and above 4 x what the collocation promised."""
@@ -56,7 +66,9 @@ class SlewResult:
     ``electrical``); verification: {"same": Verification, "high_fidelity": Verification} or {};
     rigid_residual: the rigid cycloidal design's residual amplitude [m] on the same and the high-fidelity
     scene (rigid_verification: its Verifications, rigid_signal: its drive); mismatch: collocation-vs-simulation differences at the knots; refinements: (K, E_col, E_sim)
-    per solve; note: fallbacks and choices made; robust: the {field: fraction} box of a robust slew or None.
+    per solve; note: fallbacks and choices made; robust: the {field: (lo, hi)} band of a robust slew or None;
+    mesh_resolved: False when the mesh refinement stopped at its limits with the re-simulation still disagreeing;
+    band_check: a robust slew's dense check of its band, {"same": BandCheck, "high_fidelity": BandCheck}.
     """
 
     scene: Scene
@@ -86,6 +98,8 @@ class SlewResult:
     refinements: list = field(default_factory=list)
     note: str = ""
     robust: dict | None = None
+    mesh_resolved: bool = True
+    band_check: dict = field(default_factory=dict)
 
     def residual_fraction(self, which: str = "same") -> float | None:
         """Residual amplitude as a fraction of the rigid design's on the same / high-fidelity scene."""
@@ -95,8 +109,9 @@ class SlewResult:
         return v.metrics.residual_amplitude / r
 
     def limit_check(self, rtol: float = 1e-6) -> dict:
-        """Limits at every collocation point and knot of the transcription (tolerance ``rtol`` of the limit)
-        and in the re-simulation (peaks over [0, 2T], tolerance 1 %)."""
+        """Limits at every collocation point and knot of the transcription (tolerance ``rtol`` of the limit:
+        what the NLP promised) and, under "simulation", the verdict's on the re-simulated signals
+        (``ocp.verify.Verification.limit_verdict``: the one meaning of within limits)."""
         c = self.collocation
         u_pk = float(max(np.max(np.abs(c.u_knots)), np.max(np.abs(c.u_colloc))))
         i_pk = _nanmax(c.current_colloc, c.current_knots)
@@ -105,14 +120,34 @@ class SlewResult:
         out = {"collocation": bool(ok_c), "collocation_peak_input": u_pk, "collocation_peak_current": i_pk}
         v = self.verification.get("same")
         if v is not None:
-            pv = v.peak_voltage if self.scene.drive.kind == "voltage" else v.peak_torque
-            out["simulation"] = bool((self.vmax is None or pv <= self.vmax * 1.01) and (
-                self.imax is None or v.peak_current is None or v.peak_current <= self.imax * 1.01))
+            out["simulation"] = v.limit_verdict(self.vmax, self.imax).within_limits
         return out
 
     @property
-    def within_limits(self) -> bool:
-        return all(v for k, v in self.limit_check().items() if k in ("collocation", "simulation"))
+    def within_limits(self) -> bool | None:
+        """The re-simulated signals on the scene stay within the limits (None before verification)."""
+        v = self.verification.get("same")
+        return None if v is None else v.limit_verdict(self.vmax, self.imax).within_limits
+
+    @property
+    def verdicts(self) -> dict[str, Verdict]:
+        """{"same": Verdict, "high_fidelity": Verdict} of the verifications (``ocp.verify.Verification.verdict``,
+        with this request's limits and the solver's status); {} before verification."""
+        return {k: v.verdict(self.vmax, self.imax, self.status) for k, v in self.verification.items()}
+
+    @property
+    def verified(self) -> bool:
+        """The slew did what was asked on the scene and on the high-fidelity scene (every verdict ok)."""
+        verdicts = self.verdicts
+        return bool(verdicts) and all(v.ok for v in verdicts.values())
+
+    @property
+    def verdict_failure(self) -> str:
+        """What failed, in one line ("" when ``verified``)."""
+        if not self.verification:
+            return "not verified by simulation"
+        return "; ".join(f"{'high fidelity' if k == 'high_fidelity' else 'scene'}: {v.reason}"
+                         for k, v in self.verdicts.items() if not v.ok)
 
     def to_dict(self) -> dict:
         """Scalars (for summary.json)."""
@@ -128,10 +163,14 @@ class SlewResult:
                "collocation_peak_input": float(np.max(np.abs(self.collocation.u_knots))),
                "collocation_peak_current": _nanmax(self.collocation.current_colloc, self.collocation.current_knots),
                "mismatch": self.mismatch, "refinements": self.refinements, "note": self.note,
-               "rigid_residual": self.rigid_residual, "robust": self.robust}
+               "rigid_residual": self.rigid_residual, "robust": self.robust, "mesh_resolved": self.mesh_resolved}
         for key, v in self.verification.items():
             out[key] = v.to_dict()
             out[f"{key}_residual_fraction_of_rigid"] = self.residual_fraction(key)
+        if self.band_check:
+            out["band_check"] = {k: v.to_dict() for k, v in self.band_check.items()}
+        out["verified"] = self.verified
+        out["verdict"] = {k: v.to_dict() for k, v in self.verdicts.items()}
         return out
 
 
@@ -147,8 +186,9 @@ def _limits(scene: Scene, vmax, imax):
     for name, value in (("vmax", vmax), ("imax", imax)):
         if value is not None and not (math.isfinite(value) and value > 0):
             raise InputError(f"{name} = {value!r}: must be a positive limit")
-    if scene.drive.kind != "voltage":
-        imax = None   # no motor circuit in a torque-driven model; vmax then bounds the torque [N m]
+    if scene.drive.kind != "voltage" and imax is not None:
+        raise InputError(f"imax = {imax!r}: has no meaning for a {scene.drive.kind} drive (no motor circuit; "
+                         "vmax bounds the torque [N m])")
     return vmax, imax
 
 
@@ -239,30 +279,56 @@ def _guess_from_solution(tr, prev: CollocationSolution, xscale, u_scale, T):
 
 # ---- the optimal slew -----------------------------------------------------------------------------------
 
-def _sample_scenes(scene: Scene, robust: dict | None) -> list[Scene]:
-    """The nominal scene first; then, along each field of the box ``robust`` ({dotted field: fraction}), the
-    points at c x fraction for c in ROBUST_STEPS (relative; the other fields nominal); then, for two or more
-    fields, the corners of the box. A field that is 0 at nominal (e.g. payload.mass) takes the fraction as an
-    absolute value in SI units on its positive side only.
+def robust_band(scene: Scene, robust: dict | None) -> dict[str, tuple[float, float]]:
+    """The band of a robust slew as {dotted scene field: (lo, hi)} absolute values (SI units), lo < hi.
+
+    ``robust`` maps fields to (lo, hi) absolute values, or to a fraction f: nominal x (1 -+ f), or 0..f where the
+    nominal is 0 (e.g. payload.mass on a scene without payload). A field that is infinite at nominal (a clamped
+    root's K_e) or a value the scene rejects is an InputError naming the field."""
+    band = {}
+    for name, spec in (robust or {}).items():
+        table, _, key = name.partition(".")
+        try:
+            nominal = getattr(getattr(scene, table), key)
+        except AttributeError:
+            raise InputError(f"robust {name} = {spec!r}: unknown scene field") from None
+        if isinstance(nominal, bool) or not isinstance(nominal, (int, float)):
+            raise InputError(f"robust {name} = {spec!r}: not a numeric physics field")
+        if not math.isfinite(nominal):
+            raise InputError(f"robust {name} = {spec!r}: the nominal value is {nominal}: nothing to vary")
+        if isinstance(spec, (tuple, list)) and len(spec) == 2:
+            lo, hi = float(spec[0]), float(spec[1])
+        elif isinstance(spec, (int, float)) and not isinstance(spec, bool) and 0 < spec:
+            lo, hi = (nominal * (1 - spec), nominal * (1 + spec)) if nominal else (0.0, float(spec))
+        else:
+            raise InputError(f"robust {name} = {spec!r}: must be a fraction > 0 or a range (lo, hi)")
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InputError(f"robust {name} = {spec!r}: the band needs finite lo < hi")
+        for value in (lo, hi):
+            try:
+                scene.replace(name, value)
+            except FlexarmError as exc:
+                raise InputError(f"robust {name} = {spec!r}: {exc}") from None
+        band[name] = (lo, hi)
+    return band
+
+
+def _sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[Scene]:
+    """The nominal scene first; then, along each field of the ``band`` ({field: (lo, hi)}, see ``robust_band``),
+    ROBUST_POINTS evenly spaced values from lo to hi (the other fields nominal; a value equal to the nominal is
+    skipped); then, for two or more fields, the corners of the band.
 
     Sparser samples left the band between them unprotected (em-Ke0.2, EI +-10 %, worst residual against ZVD's
     at the same EI): {0.9, 1, 1.1} left 0.80 mm at EI x 0.95 (15 x ZVD); steps of 5 % left 40 um at x 0.925
-    (1.8 x ZVD); steps of 2.5 % stay below ZVD everywhere (tests/test_slew.py, scripts/bench_slew.py)."""
-    if not robust:
-        return [scene]
-    out, extremes = [scene], []
-    for name, frac in robust.items():
+    (1.8 x ZVD); steps of 2.5 % stay below ZVD everywhere (tests/test_slew.py checks 41 points of the band)."""
+    out = [scene]
+    for name, (lo, hi) in band.items():
         table, _, key = name.partition(".")
         nominal = getattr(getattr(scene, table), key)
-        if nominal:
-            points = [nominal * (1 + c * frac) for c in ROBUST_STEPS]
-            extremes.append([(name, points[0]), (name, points[-1])])
-        else:
-            points = [c * frac for c in ROBUST_STEPS if c > 0]
-            extremes.append([(name, 0.0), (name, frac)])
-        out += [scene.replace(name, v) for v in points]
-    if len(robust) > 1:
-        for corner in itertools.product(*extremes):
+        out += [scene.replace(name, float(v)) for v in np.linspace(lo, hi, ROBUST_POINTS)
+                if not math.isclose(v, nominal, rel_tol=1e-12, abs_tol=0.0)]
+    if len(band) > 1:
+        for corner in itertools.product(*[[(n, lo), (n, hi)] for n, (lo, hi) in band.items()]):
             s = scene
             for name, value in corner:
                 s = s.replace(name, value)
@@ -271,24 +337,30 @@ def _sample_scenes(scene: Scene, robust: dict | None) -> list[Scene]:
 
 
 def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = None, imax: float | None = None,
-                 *, K: int | None = None, degree: int = 3, scheme: str = "legendre", hold: str = "linear",
-                 solver: str = "fatrop", weights: dict | None = None, electrical: str = "auto",
-                 robust: dict | None = None, worst_case: bool = True, theta_dot_max: float | None = None,
-                 tip_max: float | None = None, verify_result: bool = True, refine: bool = True,
-                 max_K: int = 400, fatrop_time_cap: float | None = 300.0, solver_options: dict | None = None,
-                 raise_infeasible: bool = True, compiled: bool | str = "auto") -> SlewResult:
-    """The optimal rest-to-rest slew of ``theta_T`` [rad] in ``T`` [s] on ``scene`` under |V| <= vmax [V]
-    (the input bound: N m for a torque drive) and |i| <= imax [A] (defaults: the scene's limits).
+                 *, K: int | None = None, degree: int | None = None, scheme: str = "legendre",
+                 hold: str = "linear", solver: str = "fatrop", weights: dict | None = None,
+                 electrical: str = "auto", robust: dict | None = None, worst_case: bool = True,
+                 theta_dot_max: float | None = None, tip_max: float | None = None, verify_result: bool = True,
+                 refine: bool = True, max_K: int = MAX_K, fatrop_time_cap: float | None = 300.0,
+                 solver_options: dict | None = None, raise_infeasible: bool = True,
+                 compiled: bool | str = "auto") -> SlewResult:
+    """The optimal rest-to-rest slew of ``theta_T`` [rad] (either sign) in ``T`` [s] on ``scene`` under
+    |V| <= vmax [V] (the input bound: N m for a torque drive) and |i| <= imax [A] (defaults: the scene's limits;
+    imax is an InputError for a torque drive).
 
-    K intervals (default ``default_intervals``: the first two coupled modes, one for a robust slew, resolved
-    to 1e-2 rad of phase over the slew, 60..400), collocation ``degree`` 1..5 on ``scheme`` points (Legendre by default: no numerical
-    damping of the modes; Radau damps an under-resolved mode, which the optimiser then relies on), input
-    ``hold``. The mesh is doubled (up to ``max_K``) while the re-simulated vibration energy at T exceeds both
-    4 x the collocation's and REFINE_TOL x the rigid design's. ``robust``: {dotted scene field: fraction}, e.g.
-    {"arm.EI": 0.2, "payload.mass": 0.2} -> the nominal and the box corners share the input, minimising the
-    worst (``worst_case``) or mean vibration energy. ``compiled``: the NLP's stage derivatives as compiled C
-    code (True), in CasADi's virtual machine (False) or "auto" (``ocp.stagewise``). Raises InfeasibleSlew (with ``shortest_time``) when no
-    input within the limits reaches theta_T at rest in T, SolverFailed when the solver fails otherwise.
+    Mesh: K intervals and collocation ``degree`` (1..5) on ``scheme`` points (Legendre by default: no numerical
+    damping of the modes; Radau damps an under-resolved mode, which the optimiser then relies on). By default
+    (``default_mesh``) the first two coupled modes (one for a robust slew) are resolved to 1e-2 rad of phase over
+    the slew with the lowest degree of DEGREES that does it within ``max_K`` intervals. Input ``hold``. While the
+    re-simulated vibration energy at T exceeds both 4 x the collocation's and REFINE_TOL x the rigid design's, the
+    mesh is refined: K doubled up to ``max_K``, then the degree raised up to 5; when neither is possible the
+    result says so (``mesh_resolved`` False and the note). ``robust``: {dotted scene field: (lo, hi)} absolute
+    values, or {field: fraction} (relative +-fraction; absolute 0..fraction where the nominal is 0), e.g.
+    {"arm.EI": (60.0, 90.0)} -> the nominal and the band's samples (``_sample_scenes``) share the input,
+    minimising the worst (``worst_case``) or mean vibration energy. ``compiled``: the NLP's stage derivatives as
+    compiled C code (True), in CasADi's virtual machine (False) or "auto" (``ocp.stagewise``). Raises
+    InfeasibleSlew (with ``shortest_time``) when no input within the limits reaches theta_T at rest in T,
+    SolverFailed when the solver does not converge. The result carries its verdicts (``SlewResult.verdicts``).
     """
     if not (math.isfinite(T) and T > 0 and math.isfinite(theta_T) and theta_T != 0):
         raise InputError(f"slew of {theta_T!r} rad in {T!r} s: need T > 0 and theta_T != 0")
@@ -296,17 +368,22 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
         raise InputError("optimal slews need a voltage or torque drive")
     vmax, imax = _limits(scene, vmax, imax)
     weights = {**DEFAULT_WEIGHTS, **(weights or {})}
-    if K is None:
-        K = default_intervals(scene, T, degree, scheme, modes=1 if robust else 2)
+    band = robust_band(scene, robust)
+    note = []
+    if K is None or degree is None:
+        K_auto, degree_auto, resolved = default_mesh(scene, T, degree, scheme, modes=1 if band else 2, max_K=max_K)
+        if not resolved:
+            note.append(f"the first {1 if band else 2} coupled modes are not resolved by K <= {max_K} at degree "
+                        f"{degree_auto} (1e-2 rad of phase)")
+        K, degree = K if K is not None else K_auto, degree if degree is not None else degree_auto
     opt_scene, choice = optimisation_scene(scene, T, K, electrical)
-    samples = _sample_scenes(opt_scene, robust)
+    samples = _sample_scenes(opt_scene, band)
     rigid_min = None
     if raise_infeasible:
         rigid_min = rigid_minimum_time(scene, theta_T, vmax, imax)
         if rigid_min is not None and T < rigid_min * (1 - 1e-6):
             raise _infeasible(scene, theta_T, T, vmax, imax, rigid_min)
-    history, total, prev, result_sol, tr = [], 0.0, None, None, None
-    note = []
+    history, total, prev, result_sol, mesh_resolved = [], 0.0, None, None, True
     while True:
         models = tuple(build_model(s) for s in samples)
         tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold=hold,
@@ -324,8 +401,8 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                            thd_max=theta_dot_max, tip_max=tip_max)
         except SolverFailed as exc:
             if raise_infeasible and "nfeasib" in str(exc.status):
-                shortest = minimum_time_slew(scene, theta_T, vmax, imax, degree=degree,
-                                             electrical=electrical).T if prev is None else None
+                shortest = minimum_time_slew(scene, theta_T, vmax, imax, electrical=electrical).T \
+                    if prev is None else None
                 raise _infeasible(scene, theta_T, T, vmax, imax, shortest) from None
             raise
         total += sol.solve_time_s
@@ -333,35 +410,58 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
             note.append(sol.note)
         result_sol, prev = sol, sol
         if not (verify_result and refine):
-            history.append({"K": K, "E_collocation": float(sol.vibration_energy.max()), "E_simulated": None})
+            history.append({"K": K, "degree": degree, "E_collocation": float(sol.vibration_energy.max()),
+                            "E_simulated": None})
             break
         # refinement check on the optimisation model itself (the transcription's own promise)
         E_sim = _simulated_energy_at_T(models[0], sol.signal, T)
         E_col = float(sol.vibration_energy[0])
-        history.append({"K": K, "E_collocation": E_col, "E_simulated": E_sim})
-        if E_sim <= max(4.0 * E_col, REFINE_TOL * ref["E_rigid_T"][0]) or 2 * K > max_K:
+        history.append({"K": K, "degree": degree, "E_collocation": E_col, "E_simulated": E_sim})
+        if E_sim <= max(4.0 * E_col, REFINE_TOL * ref["E_rigid_T"][0]):
             break
-        note.append(f"K = {K}: simulated E(T) {E_sim:.3g} J > 4 x collocation {E_col:.3g} J and "
-                    f"{REFINE_TOL:g} x the rigid design's; refined to K = {2 * K}")
-        K *= 2
+        why = (f"K = {K}, degree {degree}: simulated E(T) {E_sim:.3g} J > 4 x collocation {E_col:.3g} J and "
+               f"{REFINE_TOL:g} x the rigid design's")
+        if 2 * K <= max_K:
+            K *= 2
+        elif degree < max(DEGREES):
+            degree += 1
+        else:
+            mesh_resolved = False
+            note.append(f"{why}; refinement stopped at max_K = {max_K} and degree {degree}: the mesh is "
+                        "under-resolved")
+            break
+        note.append(f"{why}; refined to K = {K}, degree {degree}")
     res = SlewResult(scene, theta_T, T, result_sol.signal, result_sol.solver, result_sol.status,
                      result_sol.iterations, result_sol.solve_time_s, total, result_sol.objective, result_sol, K,
                      degree, scheme, hold, opt_scene, choice, vmax, imax, refinements=history,
-                     note="; ".join(note), robust=dict(robust) if robust else None)
+                     note="; ".join(note), robust=band or None, mesh_resolved=mesh_resolved)
     if verify_result:
         _verify_into(res)
     return res
 
 
-def default_intervals(scene: Scene, T: float, degree: int = 3, scheme: str = "legendre", modes: int = 2) -> int:
-    """Default number of intervals for a slew of T [s]: the first ``modes`` coupled modes of the scene's model
-    resolved to 1e-2 rad of accumulated phase error (``ocp.collocation.intervals_for``), 60..400; 60 for a
-    rigid model. A robust slew resolves the first mode only: its samples already span frequency errors far
-    larger than the mesh's. The verification refines K where the re-simulation disagrees."""
+def default_mesh(scene: Scene, T: float, degree: int | None = None, scheme: str = "legendre", modes: int = 2,
+                 max_K: int = MAX_K) -> tuple[int, int, bool]:
+    """(K, degree, resolved): the default mesh of a slew of T [s]: the first ``modes`` coupled modes of the
+    scene's model resolved to 1e-2 rad of accumulated phase error (``ocp.collocation.intervals_for``) by the
+    fewest intervals (60..max_K) at the lowest degree of DEGREES (or the given ``degree``) that can; K = max_K
+    at the highest degree tried and resolved False when none can (the default scene's 48 Hz second mode over
+    4 s needs degree 5 at K = 400: at degree 3 it would take ~3000 intervals). 60 intervals for a rigid model.
+    A robust slew resolves the first mode only: its samples already span frequency errors far larger than the
+    mesh's. The verification refines the mesh where the re-simulation disagrees."""
     if scene.model.rigid:
-        return 60
+        return 60, degree or min(DEGREES), True
     omegas = coupled_frequencies(build_model(scene))[:modes]
-    return intervals_for(omegas, T, degree, scheme)
+    for d in ((degree,) if degree is not None else DEGREES):
+        K = intervals_for(omegas, T, d, scheme, K_max=max_K)
+        if K is not None:
+            return K, d, True
+    return max_K, d, False
+
+
+def default_intervals(scene: Scene, T: float, degree: int = 3, scheme: str = "legendre", modes: int = 2) -> int:
+    """The K of ``default_mesh`` at a given degree (MAX_K when that degree cannot resolve the modes)."""
+    return default_mesh(scene, T, degree, scheme, modes)[0]
 
 
 def _simulated_energy_at_T(model, signal: DriveSignal, T: float) -> float:
@@ -381,6 +481,13 @@ def _verify_into(res: SlewResult) -> None:
     res.rigid_residual = {k: v.metrics.residual_amplitude for k, v in res.rigid_verification.items()}
     res.mismatch = collocation_mismatch(res.optimisation_scene, res.signal, res.collocation.t,
                                         res.collocation.x[0])
+    if res.robust:
+        several = len(res.robust) > 1
+        res.band_check = {
+            "same": verify_band(scene, res.signal, T, th, res.robust, BAND_POINTS,
+                                BAND_RANDOM_POINTS if several else 0),
+            "high_fidelity": verify_band(scene, res.signal, T, th, res.robust, HIFI_BAND_POINTS,
+                                         HIFI_BAND_POINTS if several else 0, high_fidelity_check=True)}
 
 
 def _infeasible(scene, theta_T, T, vmax, imax, shortest) -> InfeasibleSlew:
@@ -472,12 +579,15 @@ def _cycloidal_shortest(scene, theta_T, vmax, imax) -> float:
 
 # ---- baselines ------------------------------------------------------------------------------------------
 
-BASELINES = ("rigid", "zv", "zvd", "ei")
+BASELINES = ("rigid", "zv", "zvd", "ei", "mzv", "ei2")
+"""The baseline designs: the rigid cycloid and the cycloid through the named input shapers (``ocp.shaping``)."""
 
 
 @dataclass(eq=False)
 class Baseline:
-    """A rigid (possibly shaped) design: name, profile, drive signal, peaks [V, A, N m] and within_limits."""
+    """A rigid (possibly shaped) design: name, profile, drive signal, the rigid model's peaks [V, A, N m] (what
+    the design asks for; the limit verdict is on its re-simulation, ``ocp.verify.Verification.limit_verdict``)
+    and, for a shaped design, its tuning {"shaper_frequency_hz": f [Hz], "shaper_damping": zeta [-]}."""
 
     name: str
     profile: object
@@ -485,33 +595,38 @@ class Baseline:
     peak_voltage: float | None
     peak_current: float | None
     peak_torque: float
-    within_limits: bool
+    tuning: dict
+
+
+def shaper_tuning(scene: Scene) -> tuple[float, float]:
+    """(f [Hz], zeta [-]): the undamped natural frequency and damping ratio of the mode the arm rings with after
+    a slew: the first oscillatory mode of the drive-connected linearisation at rest (``model.analysis
+    .drive_modes``: a voltage drive's motor short-circuited through R_a damps and lowers the free-hub mode), the
+    tuning a practitioner measures on the arm."""
+    modes = drive_modes(build_model(scene))
+    return float(modes.natural_frequency_hz[0]), float(modes.damping_ratio[0])
 
 
 def baselines(scene: Scene, theta_T: float, T: float, vmax=None, imax=None, ei_vtol: float = 0.05,
               dt: float = 1e-3) -> dict[str, Baseline]:
-    """Rigid cycloidal and the ZV/ZVD/EI-shaped cycloidal (tuned to the first coupled mode of the scene's
-    model, undamped), all with total time T [s]. A design that breaks the limits is kept, within_limits False."""
-    vmax, imax = _limits(scene, vmax, imax)
+    """Rigid cycloidal and the shaped cycloids of BASELINES (tuned by ``shaper_tuning``), all with total time T
+    [s]; a shaper longer than T, or one whose formulas do not reach the mode's damping (EI, EI2 up to zeta = 0.3),
+    gives no baseline. Designs are kept whatever their peaks (the verdict judges)."""
+    _limits(scene, vmax, imax)
     base = make_profile("cycloidal", theta_T, T)
-    out = {"rigid": base}
+    out = {"rigid": (base, {})}
     if not scene.model.rigid:
-        f1 = float(coupled_frequencies(build_model(scene))[0]) / (2 * math.pi)
-        for name, shaper in (("zv", zv(f1)), ("zvd", zvd(f1)), ("ei", ei(f1, 0.0, ei_vtol))):
+        f, zeta = shaper_tuning(scene)
+        tuning = {"shaper_frequency_hz": f, "shaper_damping": zeta}
+        for name in BASELINES[1:]:
+            options = {"V_tol": ei_vtol} if name.startswith("ei") else {}
             try:
-                out[name] = shaped_profile(base, shaper)
+                out[name] = (shaped_profile(base, make_shaper(name, f, zeta, **options)), tuning)
             except InputError:
-                pass   # the shaper is longer than the slew: no such baseline
+                pass   # longer than the slew, or outside the shaper's damping range: no such baseline
     result = {}
-    for name, prof in out.items():
-        design = rigid_design(scene, prof, dt)
+    for name, (prof, tuning) in out.items():
         peaks = peak_values(scene, prof)
-        ok = True
-        if scene.drive.kind == "voltage":
-            ok = (vmax is None or peaks["voltage"] <= vmax * (1 + 1e-9)) and (
-                imax is None or peaks["current"] <= imax * (1 + 1e-9))
-        elif vmax is not None:
-            ok = peaks["torque"] <= vmax * (1 + 1e-9)
-        result[name] = Baseline(name, prof, design.signal, peaks.get("voltage"), peaks.get("current"),
-                                peaks["torque"], bool(ok))
+        result[name] = Baseline(name, prof, rigid_design(scene, prof, dt).signal, peaks.get("voltage"),
+                                peaks.get("current"), peaks["torque"], tuning)
     return result

@@ -8,7 +8,8 @@
    the scene and on the high-fidelity scene, against the rigid cycloidal design and ZVD (``ocp.comparison``).
 2. Transcription axis: em-Ke0.2 with 2 modes, Legendre/Radau x degree 3/5 x K 60/120/240 x fatrop/Ipopt:
    solve time, iterations, the verified residual as a fraction of the rigid design's.
-3. Robust slew: em-Ke0.2, one input for EI within +-10 % (ocp.slew's samples), against ZVD at EI x 0.9, 0.925 .. 1.1.
+3. Robust slew: em-Ke0.2, one input for EI within +-10 % (ocp.slew's samples), against ZVD and the nominal optimum
+   at 41 evenly spaced EI of the band (between the samples too).
 4. Minimum time: em-Ke0.2, pi/4 at 24 V / 10 A with zero residual vibration, verified.
 """
 
@@ -20,18 +21,14 @@ import math
 import time
 from pathlib import Path
 
-import numpy as np
-
-
 from model.scene import load_scene
 from ocp.comparison import compare_slews
-from ocp.slew import baselines, minimum_time_slew, optimal_slew, rigid_minimum_time
-from ocp.verify import high_fidelity, verify
+from ocp.slew import BAND_POINTS, baselines, minimum_time_slew, optimal_slew, rigid_minimum_time
+from ocp.verify import high_fidelity, verify, verify_band
 
 EM_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)
 HARD_CASES = [("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0), ("jsv-3m", math.pi / 6, 2.0, None, None),
               ("lab-link", math.pi / 2, 0.6, 10.0, 1.0), ("em-cantilever", math.pi / 4, 4.0, 24.0, 10.0)]
-BAND = tuple(np.round(np.linspace(0.9, 1.1, 9), 4))   # between the robust samples too
 
 
 def hard_cases() -> list[dict]:
@@ -87,6 +84,8 @@ def transcription_axis(Ks=(60, 120, 240), degrees=(3, 5)) -> list[dict]:
 
 
 def robust_band(fraction: float = 0.1) -> dict:
+    """The robust slew over EI x (1 -+ fraction) against the nominal optimum and ZVD, each re-simulated at 41
+    evenly spaced EI of the band (``ocp.verify.verify_band``: between the optimisation samples too)."""
     name, theta_T, T, vmax, imax = EM_CASE
     scene = load_scene(name)
     t0 = time.perf_counter()
@@ -94,14 +93,16 @@ def robust_band(fraction: float = 0.1) -> dict:
     wall = time.perf_counter() - t0
     nominal = optimal_slew(scene, theta_T, T, vmax, imax, verify_result=False)
     zvd = baselines(scene, theta_T, T, vmax, imax)["zvd"]
-    rows = []
-    for f in BAND:
-        s = scene.replace("arm.EI", scene.arm.EI * f)
-        rows.append({"EI_factor": f, **{k: verify(s, sig, T, theta_T).metrics.residual_amplitude for k, sig in
-                                        (("robust", robust.signal), ("nominal", nominal.signal),
-                                         ("zvd", zvd.signal))}})
+    band = {"arm.EI": (scene.arm.EI * (1 - fraction), scene.arm.EI * (1 + fraction))}
+    checks = {k: verify_band(scene, sig, T, theta_T, band, BAND_POINTS)
+              for k, sig in (("robust", robust.signal), ("nominal", nominal.signal), ("zvd", zvd.signal))}
+    factors = checks["robust"].values[:, 0] / scene.arm.EI
+    rows = [{"EI_factor": float(f), **{k: float(c.residual[i]) for k, c in checks.items()}}
+            for i, f in enumerate(factors)]
+    zvd_limits = verify(scene, zvd.signal, T, theta_T).limit_verdict(vmax, imax)
     return {"scene": name, "fraction": fraction, "wall_s": wall, "iterations": robust.iterations,
-            "status": robust.status, "zvd_within_limits": zvd.within_limits, "band": rows,
+            "status": robust.status, "zvd_within_limits": zvd_limits.within_limits, "points": len(rows),
+            "band": rows, "worst": {k: c.worst for k, c in checks.items()},
             "robust_beats_zvd_everywhere": all(r["robust"] < r["zvd"] for r in rows)}
 
 

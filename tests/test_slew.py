@@ -8,7 +8,7 @@ import pytest
 from model.errors import InfeasibleSlew
 from model.scene import load_scene
 from ocp.slew import baselines, optimal_slew, rigid_minimum_time
-from ocp.verify import verify
+from ocp.verify import verify, verify_band
 
 
 def _residual(scene, signal, T, theta_T):
@@ -45,10 +45,19 @@ def test_rigid_minimum_time_approaches_the_bang_bang_bound():
 
 
 def test_baselines_report_broken_limits():
-    """At 2 s the cycloidal design needs 11.6 A > 10 A: computed and marked within_limits False."""
-    b = baselines(load_scene("em-Ke0.2"), math.pi / 4, 2.0, 24.0, 10.0)
-    assert set(b) == {"rigid", "zv", "zvd", "ei"}
-    assert not b["rigid"].within_limits and b["rigid"].peak_current == pytest.approx(11.6, abs=0.05)
+    """At 2 s the cycloidal design needs 11.6 A > 10 A: computed, kept, and its re-simulation's limit verdict
+    names the current. Every shaped baseline carries the drive-connected mode it is tuned to."""
+    scene = load_scene("em-Ke0.2").with_model(modes=2)
+    b = baselines(scene, math.pi / 4, 2.0, 24.0, 10.0)
+    assert set(b) == {"rigid", "zv", "zvd", "ei", "mzv", "ei2"}
+    assert b["rigid"].peak_current == pytest.approx(11.6, abs=0.05)
+    limits = verify(scene, b["rigid"].signal, 2.0, math.pi / 4).limit_verdict(24.0, 10.0)
+    assert not limits.within_limits and "imax" in limits.violations[0]
+    from model.analysis import drive_modes
+    from model.dynamics import build_model
+    modes = drive_modes(build_model(scene))
+    assert b["zvd"].tuning == {"shaper_frequency_hz": modes.natural_frequency_hz[0],
+                               "shaper_damping": modes.damping_ratio[0]}
 
 
 @pytest.mark.parametrize("name,theta_T,T,beats_zvd", [("em-Ke0.2", math.pi / 4, 2.2, False),
@@ -83,8 +92,8 @@ def test_optimal_slew_meets_the_issue_targets_on_the_hard_scenes(name, theta_T, 
 
 @pytest.mark.slow
 def test_robust_slew_beats_zvd_and_the_nominal_slew_over_the_stiffness_band():
-    """One input shared by EI x 0.9 .. 1.1: at every EI of the band, also between the robust samples, it leaves
-    less residual than ZVD (which here even breaks imax) and than the slew optimised on the nominal model alone
+    """One input shared by EI x 0.9 .. 1.1: at each of 41 evenly spaced EI of the band (4 of every 5 between the
+    9 robust samples) it leaves less residual than ZVD and than the slew optimised on the nominal model alone
     (fragile: millimetres at +-5 %). Two modes and an algebraic current keep the test short (with one mode ZVD
     is exact); bench_slew.py runs the full scene."""
     scene = load_scene("em-Ke0.2").with_model(modes=2, inductance=False)
@@ -92,12 +101,13 @@ def test_robust_slew_beats_zvd_and_the_nominal_slew_over_the_stiffness_band():
     nominal = optimal_slew(scene, theta_T, T, K=60, refine=False, verify_result=False)
     robust = optimal_slew(scene, theta_T, T, refine=False, robust={"arm.EI": 0.1}, verify_result=False)
     zvd = baselines(scene, theta_T, T)["zvd"]
-    for factor in np.linspace(0.9, 1.1, 9):
-        s = scene.replace("arm.EI", scene.arm.EI * factor)
-        r_rob = _residual(s, robust.signal, T, theta_T)
-        assert r_rob < _residual(s, zvd.signal, T, theta_T), factor
-        if abs(factor - 1) > 0.02:
-            assert r_rob < _residual(s, nominal.signal, T, theta_T), factor
+    band = {"arm.EI": (0.9 * scene.arm.EI, 1.1 * scene.arm.EI)}
+    checks = [verify_band(scene, sig, T, theta_T, band, 41) for sig in (robust.signal, zvd.signal, nominal.signal)]
+    r_rob, r_zvd, r_nom = (c.residual for c in checks)
+    factors = checks[0].values[:, 0] / scene.arm.EI
+    assert np.all(r_rob < r_zvd), factors[r_rob >= r_zvd]
+    away = np.abs(factors - 1) > 0.02
+    assert np.all(r_rob[away] < r_nom[away]), factors[away][r_rob[away] >= r_nom[away]]
 
 
 @pytest.mark.slow

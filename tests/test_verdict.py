@@ -59,12 +59,13 @@ def test_verdict_fails_a_slew_that_goes_the_wrong_way(slews, one_mode):
 
 
 def test_negative_rigid_and_shaped_designs_rest_at_theta_T(one_mode):
-    """Spec §9 property 2: the rigid design's voltage brings the hub to rest at theta_T exactly (here to the 1 ms
-    sampling's quadrature error of the input, ~1e-7 rad), whatever the sign; the shaped ones too (the impulses sum
-    to 1)."""
+    """Spec §9 property 2: the rigid design's voltage brings the hub to rest at theta_T exactly, whatever the sign;
+    the shaped ones too (the impulses sum to 1). Exactly up to the 1 ms linear sampling's quadrature error of the
+    input voltage: ~1e-7 rad for the cycloid, ~3e-6 rad for the shaped cycloids (their voltage has more kinks
+    between samples), both far inside the verdict's 7.9e-5 rad."""
     for name, b in baselines(one_mode, THETA, T, 24.0, 10.0).items():
         v = verify(one_mode, b.signal, T, THETA)
-        assert v.metrics.theta_rest == pytest.approx(THETA, abs=1e-6), name
+        assert v.metrics.theta_rest == pytest.approx(THETA, abs=1e-6 if name == "rigid" else 1e-5), name
         verdict = v.verdict(24.0, 10.0)
         assert verdict.ok, (name, verdict.failures)
 
