@@ -83,7 +83,8 @@ def _cmd_simulate(args) -> int:
         signal = DriveSignal.from_csv(args.input, scene.drive.kind, hold=args.hold)
     t_end = args.t_end if args.t_end is not None else 2 * max(float(signal.t[-1]), 1e-3)
     scene, choice = _resolved(scene, signal=signal, t_end=t_end)
-    traj = simulate(scene, signal, t_end, rtol=args.rtol, atol=args.atol, method=args.method)
+    traj = simulate(scene, signal, t_end, rtol=args.rtol, atol=args.atol, method=args.method,
+                    stop_when_diverged=not args.no_stop)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     traj.to_csv(out / "trajectory.csv")
@@ -123,15 +124,19 @@ def _cmd_design(args) -> int:
         runs["rigid"].trajectory.to_csv(out / "trajectory_rigid.csv")
     design_figures(out, design.signal, runs, profile.T, profile.theta_T)
     flex, rigid = runs["flexible"], runs.get("rigid")
+    verdict = flex.verdict(vmax, imax)
     summary = {"scene": scene.name, "level": scene.model.level, "drive": scene.drive.kind,
                "profile": profile.kind, "angle_deg": args.angle_deg, "time": profile.T, "dt": args.dt,
                "vmax": vmax, "imax": imax, **design.to_dict(), **flex.metrics.to_dict(),
                "rigid_final_angle_error": None if rigid is None else rigid.metrics.final_angle_error,
-               "success": all(v.success for v in runs.values()),
+               "success": all(v.success for v in runs.values()), "within_limits": verdict.limits.within_limits,
+               "verified": verdict.ok, "verdict": verdict.to_dict(),
                "flexible": flex.to_dict(), "rigid": None if rigid is None else rigid.to_dict()}
     write_summary(out / "summary.json", summary)
     _print_design_table(summary, runs)
     print(f"wrote {out}/input.csv, trajectory.csv, summary.json and figures")
+    if not verdict.ok:
+        raise FlexarmError(f"the design failed its verdict on the flexible model: {verdict.reason}")
     return 0 if summary["success"] else 1
 
 
@@ -166,6 +171,8 @@ def _cmd_slew(args) -> int:
         print("  WARNING: re-simulated, the optimal input leaves MORE residual vibration than the rigid design "
               "(the collocation mesh does not resolve the model's modes); do not use it", file=sys.stderr)
     print(f"wrote {out}/summary.json, <name>_input.csv, trajectories and figures")
+    if not result.verified:
+        raise FlexarmError(f"the optimal design failed its verdict: {result.verdict_failure}")
     return 0
 
 
@@ -405,6 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--hold", choices=("linear", "zoh"), default="linear",
                      help="interpolation between the --input samples")
     sim.add_argument("--method", choices=("cvodes", "adams", "idas"), default="cvodes")
+    sim.add_argument("--no-stop", action="store_true",
+                     help="integrate on after the arm leaves its model by a wide margin (a slope past 90 deg or a "
+                          "tip deflection longer than the arm; by default the run stops there with a warning)")
     _add_tolerances(sim)
     sim.set_defaults(func=_cmd_simulate)
     des = sub.add_parser("design", help="rigid inverse-dynamics design of a slew, verified on the flexible and rigid "

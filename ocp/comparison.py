@@ -19,10 +19,10 @@ import numpy as np
 from model.scene import Scene
 from model.simulate import DriveSignal, write_summary
 from ocp.report import design_figures
-from ocp.slew import SlewResult, baselines
+from ocp.slew import BASELINES, SlewResult, baselines
 from ocp.verify import Verification, high_fidelity, verify
 
-DESIGNS = ("rigid", "zv", "zvd", "ei", "optimal")
+DESIGNS = BASELINES + ("optimal",)
 
 
 @dataclass(eq=False)
