@@ -319,18 +319,18 @@ def _check_subprocess(argv: list[str], option: str) -> None:
     assert seconds < 30, f"{seconds:.1f} s"     # interpreter and CasADi start-up included
 
 
-def test_issue_cases_through_the_executable(tmp_path):
-    """Three of the issue's cases in a real process (start-up ~3 s each); all of them with -m exhaustive."""
+def test_an_issue_case_through_the_executable(tmp_path):
+    """One of the issue's cases in a real process (interpreter and CasADi start-up: seconds); every one of them,
+    and the torque drive's --imax, with -m exhaustive."""
     _check_subprocess(["slew", "em-cantilever", "--robust", "root.K_e=0.1", "--out", str(tmp_path / "o")], "--robust")
-    _check_subprocess(["slew", "--time", "-1", "--out", str(tmp_path / "o")], "--time")
-    _check_subprocess(["design", "jsv-1m", "--imax", "3", "--out", str(tmp_path / "o")], "--imax")
     assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.exhaustive
-@pytest.mark.parametrize("option, value", ISSUE_CASES)
-def test_every_issue_case_through_the_executable(option, value, tmp_path):
-    _check_subprocess(["slew", "em-Ke0.2", option, value, "--out", str(tmp_path / "o")], option)
+@pytest.mark.parametrize("argv", [["slew", "em-Ke0.2", option, value] for option, value in ISSUE_CASES]
+                         + [["design", "jsv-1m", "--imax", "3"]], ids=" ".join)
+def test_every_issue_case_through_the_executable(argv, tmp_path):
+    _check_subprocess(argv + ["--out", str(tmp_path / "o")], argv[2])
 
 
 def test_the_slew_body_gets_the_absolute_band(monkeypatch, tmp_path):
