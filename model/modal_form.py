@@ -11,7 +11,7 @@ form of ``model.lagrangian``): both forms are then the same Lagrangian to round-
 (psi_t = asin(φ'(1)·q)) and is kept exact; hub inertia and EI stay symbols (runtime parameters).
 
 The equations of motion are then built in CasADi SX from explicit polynomials: M(q) entry by entry (∂²T/∂ẋ²),
-the velocity terms h = (∂(M ẋ)/∂q) q̇ - ∂T/∂q by AD of those polynomials, and ∂U/∂q. The number of monomials
+the velocity terms h = (∂(M ẋ)/∂q) q̇ - ∂T/∂q (expanded, or by AD of M's polynomials for more modes), and ∂U/∂q. The number of monomials
 grows like C(N+8, 8) for NL4, so for many modes the quadrature form is cheaper: ``preferred_form`` chooses per
 structure (measured by scripts/bench_model_cost.py, docs/bench_model_cost.json).
 
@@ -33,6 +33,12 @@ POLYNOMIAL_LEVELS = ("LIN0", "LIN", "NL4")
 MODAL_MAX_MODES = {"LIN0": 8, "LIN": 8, "NL4": 4}
 """Largest number of modes for which the modal form's ode has fewer instructions than the quadrature form's
 (em-cantilever, every level; scripts/bench_model_cost.py): above it ``preferred_form`` picks the quadrature."""
+
+
+EXPLICIT_VELOCITY_TERMS_MAX_MODES = 2
+"""Up to this many modes the velocity terms h are expanded into explicit polynomials (fewer instructions in the ode
+and its Jacobian); above it they are the AD of M's polynomials, h = (d(M xd)/dq) q_dot - dT/dq (fewer: the
+expanded h has ~2.5x the terms of T, and AD reuses M's)."""
 
 
 def preferred_form(level: str, n_modes: int) -> str:
@@ -149,9 +155,6 @@ class Polynomial:
             out = out + self.derivative(i) * Polynomial.variable(self.n_vars, n_modes + i)
         return out
 
-    def degree(self) -> int:
-        return int(self.exponents.sum(axis=1).max()) if len(self) else 0
-
 
 class Evaluator:
     """CasADi SX values of scalar Polynomials in the symbols z (n_vars,), sharing one monomial per exponent
@@ -244,7 +247,8 @@ def modal_energies(scene: Scene, tab: QuadratureTables, level: str) -> ModalEner
 
 def modal_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Mechanics:
     """Mechanics of level "LIN" or "NL4" from the polynomial energies (arguments as
-    ``model.lagrangian.quadrature_mechanics``); M and h are explicit polynomials and their AD."""
+    ``model.lagrangian.quadrature_mechanics``): M and h explicit polynomials (h by their AD above
+    EXPLICIT_VELOCITY_TERMS_MAX_MODES), plus the hub inertia and NL4's exact payload rotation."""
     en = modal_energies(scene, tab, level)
     N = en.n_modes
     z = ca.vertcat(q, qd, thd)
@@ -256,16 +260,40 @@ def modal_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd,
         dT = en.kinetic.derivative(rates[i])
         for j in range(i + 1):
             M[i, j] = M[j, i] = ev(dT.derivative(rates[j]))
+    if N <= EXPLICIT_VELOCITY_TERMS_MAX_MODES:
+        h = ca.vertcat(*[_grouped(ev, _velocity_terms(en.kinetic, N, r), N) for r in range(N + 1)])
+    else:
+        h = ca.jtimes(ca.mtimes(M, xd), q, qd) - ca.vertcat(0, ca.gradient(0.5 * ca.dot(xd, ca.mtimes(M, xd)), q))
     M[0, 0] += I_H
     pay = scene.payload
-    if pay.inertia > 0 and level == "NL4":            # ½ J_M (theta_dot + psi_t_dot)², psi_t = asin(φ'(1)·q)
+    if pay.inertia > 0 and level == "NL4":            # ½ J_M omega², omega = theta_dot + d/dt asin(φ'(1)·q)
         slope = ca.dot(ca.DM(tab.dphi_tip), q)
         a = ca.vertcat(1, ca.DM(tab.dphi_tip) / ca.sqrt(1 - slope**2))   # d omega / d xd
         M += pay.inertia * ca.mtimes(a, a.T)
+        h += pay.inertia * a * ca.jtimes(ca.dot(a, xd), q, qd)          # Kane's form (omega is integrable)
     T = 0.5 * ca.dot(xd, ca.mtimes(M, xd))
-    h = ca.jtimes(ca.mtimes(M, xd), q, qd) - ca.vertcat(0, ca.gradient(T, q))
     U = EI * ev(en.potential)
     grad_U = EI * ca.vertcat(*[ev(en.potential.derivative(i)) for i in range(N)])
     l = scene.arm.length
     return Mechanics(T=T, U=U, M=M, h=h, grad_U=grad_U, tip_deflection=l * ca.dot(ca.DM(tab.phi_tip), q),
                      tip_shortening=ev(en.tip_shortening), max_slope_sq=max_slope_sq(tab, q))
+
+
+def _velocity_terms(T: Polynomial, N: int, row: int) -> Polynomial:
+    """h of row (0: theta, 1..N: q) as a polynomial: d/dt (dT/dxd_row) at xdd = 0, minus dT/dx_row."""
+    rate = 2 * N if row == 0 else N + row - 1
+    h = T.derivative(rate).rate(N)
+    return h if row == 0 else h - T.derivative(row - 1)
+
+
+def _grouped(ev: Evaluator, p: Polynomial, N: int) -> ca.SX:
+    """p evaluated as Σ over its velocity monomials of (a polynomial in q) x (that velocity monomial)."""
+    vel = p.exponents[:, N:]
+    keys, index = np.unique(vel, axis=0, return_inverse=True)
+    out = ca.SX(0)
+    for k, key in enumerate(keys):
+        sel = index.ravel() == k
+        e = p.exponents[sel].copy()
+        e[:, N:] = 0
+        out += ev(Polynomial(e, p.coefficients[sel])) * ev.monomial(np.r_[np.zeros(N, int), key])
+    return out

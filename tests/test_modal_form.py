@@ -7,12 +7,14 @@ the ode, every output (energy, angular momentum, tip deflection and shortening, 
 """
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from model.dynamics import build_model
 from model.errors import SceneError
-from model.modal_form import MODAL_MAX_MODES, Polynomial, preferred_form
+from model.lagrangian import energies
+from model.modal_form import MODAL_MAX_MODES, Polynomial, modal_energies, preferred_form
 from model.modes import quadrature_tables
 from model.scene import load_scene, preset_names
 
@@ -69,7 +71,15 @@ def check_forms_agree(scene, seed: int = 0):
 
 
 FAST = [(name, level, N) for name in preset_names() for level in LEVELS for N in (1, 3)]
-FULL = [(name, level, N) for name in preset_names() for level in LEVELS for N in (2, 4, 5, 6, 7, 8)]
+FULL = ([(name, level, N) for name in preset_names() for level in ("LIN0", "LIN") for N in (2, 4, 5, 6, 7, 8)]
+        + [(name, "NL4", N) for name in preset_names() for N in (2, 4)])
+
+
+def every_term_scene(N: int, level: str = "NL4"):
+    """em-payload (tip mass and rotary inertia) with a root spring and an attachment angle: every term of the
+    Lagrangian is present."""
+    return (load_scene("em-payload").replace("root.K_e", 5.0).replace("root.attachment_deg", 30.0)
+            .with_model(modes=N, **LEVELS[level]))
 
 
 @pytest.mark.parametrize("name,level,N", FAST)
@@ -83,13 +93,45 @@ def test_modal_form_equals_quadrature_form_all_modes(name, level, N):
     check_forms_agree(load_scene(name).with_model(modes=N, **LEVELS[level]))
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("N", [5, 6])
+def test_nl4_modal_form_equals_quadrature_form_many_modes(N):
+    """NL4 with 5 and 6 modes (3 s and 12 s to build the modal form: ``form="auto"`` takes the quadrature there)."""
+    check_forms_agree(every_term_scene(N))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("N", [7, 8])
+def test_nl4_modal_lagrangian_equals_quadrature_lagrangian(N):
+    """With 7 and 8 modes NL4's modal equations take 0.5-1.5 min to build (86,442 terms in T for 8 modes), so the
+    Lagrangian itself is compared: the polynomial T (arm and tip mass) and U against the quadrature form's at
+    random states, to the same 1e-12 (the equations follow from it by the same code as for N <= 6)."""
+    scene = every_term_scene(N)
+    model = build_model(scene, form="quadrature")
+    tab = quadrature_tables(model.modes)
+    en = modal_energies(scene, tab, "NL4")
+    q, qd, thd = ca.SX.sym("q", N), ca.SX.sym("qd", N), ca.SX.sym("thd")
+    ref = energies(scene, tab, "NL4", q, qd, thd, scene.arm.EI, scene.hub.inertia)
+    T_points = 0.5 * ca.dot(ca.DM(ref.masses), ca.sum1(ref.velocities * ref.velocities).T)
+    f = ca.Function("ref", [q, qd, thd], [T_points, ref.U])
+    rng = np.random.default_rng(2)
+    for x in random_states(model, rng, 3):
+        qv, qdv, thdv = x[1:N + 1], x[N + 2:2 * N + 2], x[N + 1]
+        T_ref, U_ref = (float(v) for v in f(qv, qdv, thdv))
+        z = np.r_[qv, qdv, thdv]
+        assert abs(value(en.kinetic, z) - T_ref) <= RTOL * abs(T_ref)
+        assert abs(scene.arm.EI * value(en.potential, z) - U_ref) <= RTOL * abs(U_ref)
+
+
+def value(p: Polynomial, z: np.ndarray):
+    """A Polynomial at z (numpy)."""
+    return p.coefficients.T @ np.prod(z ** p.exponents, axis=1)
+
+
 @pytest.mark.parametrize("drive,coupling", [("torque", True), ("angle", True), ("torque", False)])
 def test_modal_form_equals_quadrature_form_every_drive(drive, coupling):
-    """The drives and the prescribed hub use the same mechanics; em-payload (tip mass and rotary inertia), a
-    root spring and an attachment angle, so that every term of the Lagrangian is present."""
-    scene = (load_scene("em-payload").replace("drive.kind", drive).replace("root.K_e", 5.0)
-             .replace("root.attachment_deg", 30.0).with_model(modes=2, shortening="quartic", coupling=coupling))
-    check_forms_agree(scene, seed=1)
+    """The drives and the prescribed hub use the same mechanics."""
+    check_forms_agree(every_term_scene(2).replace("drive.kind", drive).with_model(coupling=coupling), seed=1)
 
 
 def test_auto_form_is_the_cheaper_one_and_shares_the_cache():
@@ -121,9 +163,6 @@ def test_modal_form_is_cheaper_where_it_is_chosen():
 
 def test_polynomial_algebra():
     """Products, derivatives, time derivatives and integrals of Polynomials against direct evaluation."""
-    def value(p, z):
-        return p.coefficients.T @ np.prod(z ** p.exponents, axis=1)
-
     rng = np.random.default_rng(5)
     z = rng.normal(size=3)                     # [q1, q1_dot, theta_dot] for one mode
     nodes = rng.normal(size=4)
