@@ -40,8 +40,8 @@ is recorded as failed with the scene's validation message, and the others run.
 Tasks (each verified by simulation on the case's own scene over [0, t_end], the same way for every design):
 
 * ``rigid``: the rigid inverse design of a cycloidal slew (``ocp.inverse.rigid_design``);
-* ``zv``, ``zvd``, ``ei``: the cycloid shaped (``ocp.shaping``) for the first coupled mode
-  (``model.analysis.coupled_frequencies``), same total time T;
+* ``zv``, ``zvd``, ``ei``, ``mzv``, ``ei2``: the cycloid shaped (``ocp.shaping``) for the drive-connected first
+  mode (``ocp.slew.shaper_tuning``), same total time T;
 * ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s], final
   number of intervals K, the solver that produced the result ("fatrop", or "ipopt" also when fatrop fell back to
   it) and the result's note (why fatrop fell back, mesh refinements, ...; empty when nothing was to say); a study
@@ -59,8 +59,11 @@ Per task the metrics (CSV columns ``<task>.<metric>``, SI units) are TASK_METRIC
 (half peak-to-peak tip deflection over [T, t_end]), residual_frequency_hz (its FFT peak), current_peak_hz
 (FFT peak of the armature current over the same window: the monitoring signal), peak_current [A] and
 peak_voltage [V] over the run, angle_error [rad] (theta(T) - theta_T), final_angle_error [rad] (at t_end),
-within_limits (1/0: simulated peaks within vmax, imax + 0.1 %), wall_time_s; a case also records
-f1_hz, the first coupled natural frequency of its scene.
+within_limits (1/0: the limit verdict of ``ocp.verify`` on the re-simulated signals: |V| or, for a torque drive,
+|torque| within vmax and |i| within imax, tolerance ``ocp.verify.LIMIT_RTOL``), wall_time_s, peak_torque [N m],
+verified (1/0: the design's whole verdict, ``ocp.verify.Verification.verdict``; an optimal design that fails it
+fails the case, with the reason in the message); a case also records f1_hz, the first coupled natural frequency
+of its scene.
 
 Results stream to ``DIR/results.csv`` (one row a case, flushed per row); rerunning with the same DIR skips
 the cases already there (keyed by ``case_id``, a hash of the case's scene values, tasks, slew and settings).
@@ -91,12 +94,12 @@ import numpy as np
 from model.errors import FlexarmError, InputError
 from model.scene import TABLES, Scene, load_scene, scene_to_dict
 
-TASKS = ("rigid", "zv", "zvd", "ei", "optimal")
-BATCH_TASKS = ("rigid", "zv", "zvd", "ei")
+TASKS = ("rigid", "zv", "zvd", "ei", "mzv", "ei2", "optimal")
+BATCH_TASKS = ("rigid", "zv", "zvd", "ei", "mzv", "ei2")
 """Tasks whose drive signal is designed before it is simulated: a study of only these is simulated in batches."""
 SWEEP_KINDS = ("grid", "random", "lhs")
 TASK_METRICS = ("residual_amplitude", "residual_frequency_hz", "current_peak_hz", "peak_current", "peak_voltage",
-                "angle_error", "final_angle_error", "within_limits", "wall_time_s")
+                "angle_error", "final_angle_error", "within_limits", "wall_time_s", "peak_torque", "verified")
 OPTIMAL_METRICS = ("status", "iterations", "solve_time_s", "K", "solver", "note")
 OPTIMAL_COMPILE_MIN_CASES = 20
 """From this many cases on, the optimal task compiles the NLP's stage derivatives (``optimal_slew(compiled=True)``,
@@ -291,6 +294,9 @@ def parse_study(data: dict, name: str = "study", root: Path | None = None) -> St
     T = _number("[slew].time", slew["time"], positive=True)
     vmax = _number("[slew].vmax", slew.get("vmax", scene.limits.vmax), positive=True, allow_none=True)
     imax = _number("[slew].imax", slew.get("imax", scene.limits.imax), positive=True, allow_none=True)
+    if imax is not None and scene.drive.kind != "voltage":
+        raise InputError(f"[slew].imax = {imax!r}: has no meaning for a {scene.drive.kind} drive (vmax bounds the "
+                         "torque [N m])")
     t_end = _number("[slew].t_end", slew.get("t_end", 2 * T), positive=True)
     if t_end <= T:
         raise InputError(f"[slew].t_end = {t_end!r}: must exceed the slew time {T!r} s (residual window)")
@@ -418,41 +424,47 @@ def _simulate_options(study: Study) -> dict:
     return {"t_out": t_out, "rtol": sim["rtol"], "atol": sim["atol"], "method": sim["method"]}
 
 
-def _metrics(study: Study, scene: Scene, signal, traj) -> dict:
-    """TASK_METRICS (but wall_time_s) of a signal's verifying Trajectory; FlexarmError if the simulation failed."""
-    from ocp.verify import _peak, residual_metrics
+def _metrics(study: Study, scene: Scene, signal, traj, solver_status: str | None = None) -> dict:
+    """TASK_METRICS (but wall_time_s) of a signal's verifying Trajectory, with its verdict (``ocp.verify``:
+    within_limits on the re-simulated signals, verified) and, when it fails, ``verdict_failure`` (the reason);
+    FlexarmError if the simulation failed."""
+    from ocp.verify import Verification, _peak, residual_metrics
     if not traj.success:
         raise FlexarmError(f"simulation failed: {traj.message}")
     m = residual_metrics(traj, study.T, study.theta_T, scene, study.t_end)
-    peak_voltage, peak_current = (_peak(traj, signal, name, study.t_end) for name in ("voltage", "current"))
-    ok = True
-    if study.vmax is not None and peak_voltage is not None:
-        ok = ok and peak_voltage <= study.vmax * 1.001
-    if study.imax is not None and peak_current is not None:
-        ok = ok and peak_current <= study.imax * 1.001
-    return {"residual_amplitude": m.residual_amplitude, "residual_frequency_hz": m.residual_frequency_hz,
-            "current_peak_hz": m.current_residual_frequency_hz, "peak_current": peak_current,
-            "peak_voltage": peak_voltage, "angle_error": m.angle_error_T,
-            "final_angle_error": m.final_angle_error, "within_limits": bool(ok)}
+    peaks = {name: _peak(traj, signal, name, study.t_end) for name in ("voltage", "current", "torque")}
+    verdict = Verification(scene, study.T, study.theta_T, m, peaks["voltage"], peaks["current"], peaks["torque"],
+                           traj).verdict(study.vmax, study.imax, solver_status)
+    out = {"residual_amplitude": m.residual_amplitude, "residual_frequency_hz": m.residual_frequency_hz,
+           "current_peak_hz": m.current_residual_frequency_hz, "peak_current": peaks["current"],
+           "peak_voltage": peaks["voltage"], "angle_error": m.angle_error_T,
+           "final_angle_error": m.final_angle_error, "within_limits": verdict.limits.within_limits,
+           "peak_torque": peaks["torque"], "verified": verdict.ok}
+    if not verdict.ok:
+        out["verdict_failure"] = verdict.reason
+    return out
 
 
-def _design_profile(study: Study, scene: Scene, task: str, f1_hz: float | None):
+def _design_profile(study: Study, scene: Scene, task: str):
+    """The cycloid of the study's slew, through the task's shaper (``ocp.shaping``) tuned as the main job's
+    baselines are (``ocp.slew.shaper_tuning``: the drive-connected first mode, damping included)."""
     from ocp.profiles import make_profile
     base = make_profile("cycloidal", study.theta_T, study.T)
     if task == "rigid":
         return base
     from ocp import shaping
-    if f1_hz is None:
+    from ocp.slew import shaper_tuning
+    if scene.model.rigid:
         raise FlexarmError(f"{task}: a rigid scene has no vibration mode to shape for")
-    shaper = {"zv": lambda: shaping.zv(f1_hz), "zvd": lambda: shaping.zvd(f1_hz),
-              "ei": lambda: shaping.ei(f1_hz, 0.0, study.ei_vtol)}[task]()
-    return shaping.shaped_profile(base, shaper)
+    f, zeta = shaper_tuning(scene)
+    options = {"V_tol": study.ei_vtol} if task.startswith("ei") else {}
+    return shaping.shaped_profile(base, shaping.make_shaper(task, f, zeta, **options))
 
 
-def _design_signal(study: Study, scene: Scene, task: str, f1_hz: float | None):
+def _design_signal(study: Study, scene: Scene, task: str):
     """The drive signal of a task of BATCH_TASKS: the rigid design of its (shaped) cycloid, step design_dt."""
     from ocp.inverse import rigid_design
-    return rigid_design(scene, _design_profile(study, scene, task, f1_hz), dt=study.simulate["design_dt"]).signal
+    return rigid_design(scene, _design_profile(study, scene, task), dt=study.simulate["design_dt"]).signal
 
 
 def optimal_compile_mode(study: Study) -> bool | str:
@@ -462,7 +474,7 @@ def optimal_compile_mode(study: Study) -> bool | str:
     return True if study.n_cases >= OPTIMAL_COMPILE_MIN_CASES and compiler() is not None else "auto"
 
 
-def run_task(study: Study, scene: Scene, task: str, f1_hz: float | None, compiled: bool) -> dict:
+def run_task(study: Study, scene: Scene, task: str, compiled: bool) -> dict:
     """One task on one scene: the design, its verification, the metrics (raises FlexarmError on failure)."""
     start = time.perf_counter()
     out = {}
@@ -473,9 +485,10 @@ def run_task(study: Study, scene: Scene, task: str, f1_hz: float | None, compile
         signal = res.signal
         out.update(status=res.status, iterations=res.iterations, solve_time_s=res.total_solve_time_s, K=res.K,
                    solver=res.solver, note=res.note)
+        status = res.status
     else:
-        signal = _design_signal(study, scene, task, f1_hz)
-    out.update(_metrics(study, scene, signal, _simulate(study, scene, signal, compiled)))
+        signal, status = _design_signal(study, scene, task), None
+    out.update(_metrics(study, scene, signal, _simulate(study, scene, signal, compiled), status))
     out["wall_time_s"] = time.perf_counter() - start
     return out
 
@@ -516,7 +529,12 @@ class _CaseRun:
         return cls(row, scene, f1, messages, time.perf_counter() - start)
 
     def done(self, task: str, metrics: dict) -> None:
-        """Record a task's metrics (their wall_time_s [s] counts to the case's)."""
+        """Record a task's metrics (their wall_time_s [s] counts to the case's). An optimal design that failed its
+        verdict fails the case (its metrics are kept); a baseline's failed verdict is only marked (verified 0)."""
+        metrics = dict(metrics)
+        failure = metrics.pop("verdict_failure", "")
+        if failure and task == "optimal":
+            self.messages.append(f"optimal: not verified: {failure}")
         self.row.update({f"{task}.{k}": _fmt(v) for k, v in metrics.items()})
         self.seconds += metrics["wall_time_s"]
 
@@ -537,7 +555,7 @@ def run_case(study: Study, case: Case, compiled: bool = False) -> dict:
     for task in study.tasks if run.scene is not None else ():
         start = time.perf_counter()
         try:
-            run.done(task, run_task(study, run.scene, task, run.f1, compiled))
+            run.done(task, run_task(study, run.scene, task, compiled))
         except Exception as exc:  # noqa: BLE001
             run.fail(task, exc, time.perf_counter() - start)
     return run.finish()
@@ -571,7 +589,7 @@ def _batched_task(study: Study, task: str, runs: list[_CaseRun], compiled: bool)
     for run in runs:
         start = time.perf_counter()
         try:
-            designs.append((run, _design_signal(study, run.scene, task, run.f1), time.perf_counter() - start))
+            designs.append((run, _design_signal(study, run.scene, task), time.perf_counter() - start))
         except Exception as exc:  # noqa: BLE001 (this case's task fails, the others go on)
             run.fail(task, exc, time.perf_counter() - start)
     trajectories, share = _batch_trajectories(study, [(r.scene, s) for r, s, _ in designs], compiled)

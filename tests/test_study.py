@@ -78,7 +78,7 @@ def test_a_study_error_stops_before_anything_runs(tmp_path):
                          capture_output=True, text=True)
     assert run.returncode == 2
     assert run.stderr.strip().splitlines() == [
-        "flexarm: error: [tasks].run: unknown task 'flying' (known: rigid, zv, zvd, ei, optimal)"]
+        "flexarm: error: [tasks].run: unknown task 'flying' (known: rigid, zv, zvd, ei, mzv, ei2, optimal)"]
     assert not out.exists()
 
 
@@ -149,10 +149,14 @@ def close(batched: dict, alone: dict, study) -> bool:
     """Metrics of one case batched and alone agree within what the integration tolerance resolves on this small
     scene (rtol 1e-6, atol 1e-8; test_batch.py measures the runs' errors): residual amplitudes to 1e-6 m (10x the
     ~1e-7 m tip-deflection error), angles to 10 rtol theta_T (the hub angle's error is up to ~rtol theta_T),
-    peaks and frequencies to 1e-3 relative, flags exactly. A ZV residual of 2e-7 m is thus only resolved to ~50 %."""
+    peaks and frequencies to 1e-3 relative, flags exactly. A ZV residual of 2e-7 m is thus only resolved to ~50 %,
+    and the frequency of a residual below the 1e-6 m resolution (the drive-tuned ZV leaves ~1e-8 m) is noise."""
     for key, a in alone.items():
         b = batched[key]
         if "wall_time" in key or a == b:
+            continue
+        task = key.partition(".")[0]
+        if key.endswith("frequency_hz") and float(alone[f"{task}.residual_amplitude"]) < 1e-6:
             continue
         a, b = float(a), float(b)
         if "residual_amplitude" in key:
@@ -175,8 +179,8 @@ def test_a_case_failing_its_batch_fails_alone_and_the_others_complete(tmp_path, 
                                           '[tasks]\nrun = ["rigid", "zv"]\n'))
     design = st._design_signal
 
-    def overdriven(study, scene, task, f1_hz):
-        signal = design(study, scene, task, f1_hz)
+    def overdriven(study, scene, task):
+        signal = design(study, scene, task)
         if task == "rigid" and scene.arm.EI == 70.0:
             return DriveSignal(signal.t, signal.values * 1e300, signal.hold, signal.names)
         return signal
