@@ -49,3 +49,16 @@ def test_compiled_simulation_matches(small_model):
     # same right-hand side and tolerances, but round-off changes the step sequence: the runs differ by their
     # global errors, ~rtol per step accumulated over ~4000 steps (1e-8 relative seen); 1e-7 leaves a margin
     np.testing.assert_allclose(b["tip_deflection"], a["tip_deflection"], atol=1e-7 * np.abs(a["tip_deflection"]).max())
+
+
+def test_the_cache_key_changes_with_the_casadi_version_and_the_compiler_flags(small_model, monkeypatch):
+    """A library serialised by one CasADi version does not load in another, and other flags make other code: both
+    are part of the cached library's name (no compiling here: only the key)."""
+    import casadi
+    from model.compiled import library_path
+    fns = (small_model.ode,)
+    base = library_path(fns, ("-O1",))
+    assert library_path(fns, ("-O1",)) == base                    # deterministic
+    assert library_path(fns, ("-O2",)) != base
+    monkeypatch.setattr(casadi, "__version__", casadi.__version__ + ".other")
+    assert library_path(fns, ("-O1",)) != base
