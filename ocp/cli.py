@@ -30,6 +30,7 @@ from ocp.inverse import _check_designable, enforce_limits, rigid_design
 from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures
 from ocp.robust import parse_robust
+from ocp.identify_cli import add_identify_parser
 from ocp.study import add_study_parser
 from ocp.verify import verify
 
@@ -448,6 +449,7 @@ def build_parser() -> argparse.ArgumentParser:
     sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
     sl.set_defaults(func=_cmd_slew)
     add_study_parser(sub)
+    add_identify_parser(sub)
     return parser
 
 
