@@ -154,9 +154,30 @@ def _print_design_table(summary: dict, runs: dict) -> None:
         print(f"  {row:<30}" + "".join(f"{'-':>14}" if c is None else f"{c:>14.6g}" for c in cells))
 
 
+def _show_progress() -> None:
+    """The INFO messages of ocp (the long steps of a slew) on stderr, each with the seconds since the start."""
+    import logging
+    import time
+    start = time.perf_counter()
+
+    class Elapsed(logging.Formatter):
+        def format(self, record):
+            return f"flexarm: [{time.perf_counter() - start:7.1f} s] {record.getMessage()}"
+
+    logger = logging.getLogger("ocp")
+    for old in [h for h in logger.handlers if getattr(h, "flexarm_progress", False)]:
+        logger.removeHandler(old)      # one progress line a message when main() runs again in one process
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(Elapsed())
+    handler.flexarm_progress = True
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+
+
 def _cmd_slew(args) -> int:
     from ocp.comparison import compare_slews
     from ocp.slew import optimal_slew
+    _show_progress()
     scene = load_scene(args.scene)
     theta_T, T = np.radians(args.angle_deg), args.time
     vmax = scene.limits.vmax if args.vmax is None else args.vmax
@@ -437,7 +458,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "payload.mass=0.1 (absolute SI values where the nominal is 0; see ocp/robust.py)")
     sl.add_argument("--K", type=INTERVALS, help="collocation intervals, 20 .. 4000 (default: the first two modes "
                                                 "resolved; refined if verification asks)")
-    sl.add_argument("--degree", type=DEGREE, default=3, help="collocation degree 1..5 (default 3)")
+    sl.add_argument("--degree", type=DEGREE, default=None,
+                    help="collocation degree 1..5 (default: the lowest of 3, 4, 5 that resolves the first two modes "
+                         "with K <= 400)")
     sl.add_argument("--scheme", choices=("legendre", "radau"), default="legendre",
                     help="collocation points (default legendre)")
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")

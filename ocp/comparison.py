@@ -10,6 +10,7 @@ optimal slew its solver figures), ``Comparison.write(out)`` writes the CSV files
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,7 @@ from ocp.slew import BASELINES, SlewResult, baselines
 from ocp.verify import Verification, high_fidelity, verify
 
 DESIGNS = BASELINES + ("optimal",)
+log = logging.getLogger(__name__)
 
 
 @dataclass(eq=False)
@@ -159,6 +161,7 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     vmax, imax = result.vmax, result.imax
     designs = {}
     for name, b in baselines(scene, theta_T, T, vmax, imax).items():
+        log.info(f"verifying the {name} design on the scene and on the high-fidelity scene")
         known = result.rigid_verification if name == "rigid" and _same_signal(result.rigid_signal, b.signal) else {}
         runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T),
                 "high_fidelity": known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)}

@@ -19,6 +19,7 @@ robust slews (one input, several parameter samples: mean or worst residual energ
 from __future__ import annotations
 
 import itertools
+import logging
 import math
 from dataclasses import dataclass, field
 
@@ -34,6 +35,9 @@ from ocp.inverse import peak_values, rigid_design
 from ocp.profiles import make_profile
 from ocp.shaping import make_shaper, shaped_profile
 from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify, verify_band
+
+log = logging.getLogger(__name__)
+"""Progress of the long steps (INFO): ``flexarm slew`` shows it on stderr with the elapsed time."""
 
 ELECTRICAL = ("auto", "keep", "eliminate")
 ROBUST_POINTS = 9
@@ -380,11 +384,13 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     samples = _sample_scenes(opt_scene, band)
     rigid_min = None
     if raise_infeasible:
+        log.info("optimal slew: the rigid-body minimum time under the limits (is the request feasible?)")
         rigid_min = rigid_minimum_time(scene, theta_T, vmax, imax)
         if rigid_min is not None and T < rigid_min * (1 - 1e-6):
             raise _infeasible(scene, theta_T, T, vmax, imax, rigid_min)
     history, total, prev, result_sol, mesh_resolved = [], 0.0, None, None, True
     while True:
+        log.info(f"optimal slew: building the NLP (K = {K}, degree {degree}, {len(samples)} sample(s))")
         models = tuple(build_model(s) for s in samples)
         tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold=hold,
                                         worst_case=worst_case and len(models) > 1,
@@ -406,6 +412,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                 raise _infeasible(scene, theta_T, T, vmax, imax, shortest) from None
             raise
         total += sol.solve_time_s
+        log.info(f"optimal slew: {sol.solver} {sol.status} in {sol.iterations} iterations, {sol.solve_time_s:.2f} s")
         if sol.note:
             note.append(sol.note)
         result_sol, prev = sol, sol
@@ -475,6 +482,8 @@ def _verify_into(res: SlewResult) -> None:
     scene, T, th = res.scene, res.T, res.theta_T
     hifi = high_fidelity(scene)
     rigid = rigid_design(scene, make_profile("cycloidal", th, T)).signal
+    log.info(f"verifying the optimal and the rigid design on {scene.name} and on {hifi.name} "
+             f"({hifi.model.modes} modes, {hifi.model.shortening} shortening)")
     res.verification = {"same": verify(scene, res.signal, T, th), "high_fidelity": verify(hifi, res.signal, T, th)}
     res.rigid_signal = rigid
     res.rigid_verification = {"same": verify(scene, rigid, T, th), "high_fidelity": verify(hifi, rigid, T, th)}
@@ -482,6 +491,8 @@ def _verify_into(res: SlewResult) -> None:
     res.mismatch = collocation_mismatch(res.optimisation_scene, res.signal, res.collocation.t,
                                         res.collocation.x[0])
     if res.robust:
+        log.info(f"checking the robust slew over its band ({BAND_POINTS} points a field, {HIFI_BAND_POINTS} on "
+                 "the high-fidelity scene)")
         several = len(res.robust) > 1
         res.band_check = {
             "same": verify_band(scene, res.signal, T, th, res.robust, BAND_POINTS,
