@@ -4,27 +4,39 @@
 under the measured drive, reproduces the measured columns (``MEASURED_COLUMNS``, any subset).
 
 Method (single shooting, Gauss-Newton). Every residual is a CVODES simulation (``model.simulate.simulate``, the
-same model as simulation and design) of the fitted model from rest under the measured drive (linear between its
-samples), sampled at the measurement times; scipy's bounded trust-region Gauss-Newton (``least_squares``, "trf")
-minimises sum_c sum_k ((y_c,k(z) - m_c,k) / sigma_c)^2 over the scaled unknowns z = value / scale. Its Jacobian is
-by forward differences of whole simulations: the fields held in the model's parameter vector p (EI, motor
-constants, hub inertia, damping) reuse one built Function (no rebuild), while root.K_e and the payload change the
-mode shapes and rebuild the model (0.05-0.1 s for 2 modes, a cached structure each). Chosen over CasADi's
-integrator sensitivities, which cost 7-10x one simulation per direction here (6 s at 1 kHz, 2 modes, measured),
-and over multiple shooting, whose 6000-interval NLP is larger than the whole budget. Cost: (1 + n_fields)
-simulations per iteration, plus 2 n_fields for the final central-difference Jacobian of the covariance.
+same model as simulation and design; rtol 1e-8) of the fitted model from rest under the measured drive (linear
+between its samples), sampled at the measurement times. A Levenberg-Marquardt-damped Gauss-Newton within the
+bounds (``_gauss_newton``) minimises sum_c sum_k ((y_c,k(z) - m_c,k) / sigma_c)^2 over z = log(value / scale)
+(or value / scale for fields that may be 0). Its Jacobian is by forward differences of whole simulations: the
+fields held in the model's parameter vector p (EI, motor constants, hub inertia, damping) reuse one built
+Function (no rebuild), while root.K_e and the payload change the mode shapes and rebuild the model (0.05-0.1 s
+for 2 modes, a cached structure each). Chosen over CasADi's integrator sensitivities, which cost 7-10x one
+simulation per direction here (6 s at 1 kHz, 2 modes, measured), over a fixed-step RK4 (1 ms, smooth in the
+parameters, but 1.3-2.5x slower than CVODES per run), and over multiple shooting or collocation, whose
+6000-interval NLP alone is larger than the 30 s budget. Cost: (1 + n_fields) simulations per iteration, plus
+2 n_fields for the final central-difference Jacobian (COV_STEP) and one of the scene's own model.
 
-Single shooting is non-convex in the frequency: a start more than ~1/(4 f1 T_data) off in f1 (1 % for 9 Hz over
-6 s) can lock onto a wrong phase. EI is therefore started from the spectrum: the first-mode peak of the measured
-tip deflection or current against the same peak of the initial model's simulation, scaled by f ~ sqrt(EI)
-(exact for the arm at fixed K_e = K_t l / EI).
+Single shooting is non-convex in the frequencies: a start more than ~1/(4 f T_data) off in a mode's frequency
+(1 % for 9 Hz over 6 s) can lock onto a wrong phase, and Gauss-Newton crawls along the curved valley of EI
+against K_e at constant f1. The start is therefore taken from the spectrum (``_spectral_start``): K_e from the
+ratio f2/f1 of the first two peaks, then EI from f1 ~ sqrt(EI) (exact for the arm at fixed K_e = K_t l / EI),
+each measured in the data and in the initial model's simulation by the same estimator. On em-Ke0.2 with EI
+10 % and K_e 25 % off this lands within 1 % and the fit takes 6 iterations instead of 10-23.
 
 Statistics. The noise sigma_c per column is first estimated from the data alone (second differences: white noise
 of std s gives std sqrt(6) s, a smooth 1 kHz signal almost none), then replaced by the residual RMS at the
-optimum and the fit continued with those weights. std = sqrt(diag((J^T W J)^-1)), W = diag(1/sigma_c^2), from
-the central-difference Jacobian at the optimum; ci95 = value -+ 1.96 std (a linearised interval). A field is
-*not identifiable* when the data hardly constrain it (relative std > MAX_RELATIVE_STD), when it moves with another
-(|correlation| > MAX_CORRELATION), or when J^T W J is singular in its direction; ``status`` says which.
+optimum and the fit continued with those weights. The covariance of the values has two parts:
+- statistical: (J^T W J)^-1, W = diag(1/sigma_c^2), from the central-difference Jacobian at the optimum, or the
+  Newey-West sandwich over two first-mode periods where that is larger (a model that is not the data's leaves
+  smooth, correlated residuals, for which (J^T W J)^-1 claims far too much: ``_covariance``);
+- truncation: the fitted model has fewer modes (DEFAULT_FIT_MODES) than the scene it writes; one Gauss-Newton
+  step of the scene's own model from the optimum (one simulation, same J) gives the shift delta of the
+  optimum. The values reported are the optimum + delta (the scene's model's values) and delta delta^T is added
+  to the covariance (a known direction, conservatively the whole shift). On em-Ke0.2 data from the 6-mode exact
+  model the 2-mode fit is 0.16 % off in EI, the corrected value 0.02 %, the statistical std alone 0.04 %.
+ci95 = value -+ 1.96 std (linearised). A field is *not identifiable* when the data hardly constrain it
+(std > MAX_RELATIVE_STD of its value) or when J^T W J is singular in its direction (it has no effect, or
+only a combination with another field has); ``status`` says which, naming a correlated partner.
 """
 
 from __future__ import annotations
@@ -43,7 +55,6 @@ from model.dynamics import build_model
 from model.errors import InputError, SceneError
 from model.scene import Scene
 from model.simulate import DRIVE_COLUMNS, DriveSignal, Trajectory, simulate
-from ocp.verify import high_fidelity as verify_high_fidelity
 from ocp.verify import peak_frequency, spectrum
 
 FITTABLE = ("arm.EI", "root.K_e", "hub.extra_inertia", "payload.mass", "payload.inertia", "motor.R_a",
@@ -68,7 +79,9 @@ XTOL = 1e-6                # ... or, when no step decreases the cost, the step i
                             # integration's accuracy (rtol 1e-8) floors the cost there
 MAX_REJECTIONS = 6          # rejected (damped more) trial steps before the pass gives up
 HAC_PERIODS = 2.0           # Newey-West lag of the covariance: two first-mode periods (the residuals' correlation)
-SINGULAR = 1e-12            # eigenvalues of the scaled J^T W J below SINGULAR x the largest are null directions
+SINGULAR = 1e-7             # eigenvalues of the correlation form of J^T W J below SINGULAR x the largest are null
+                            # directions: the central-difference Jacobian is accurate to ~1e-3 (COV_STEP), so an
+                            # exactly dependent pair of columns shows an eigenvalue ratio of up to ~(1e-3)^2
 SPECTRAL_BAND = (0.5, 1.5)  # the first-mode peak is searched in this band around the initial model's f1
 SECOND_MODE_BAND = (0.75, 1.35)  # ... the second mode's around its f2 (below the third mode's in every preset)
 RINGDOWN_PERIODS = 10       # a free ring-down of at least this many first-mode periods is the spectral window
@@ -293,7 +306,8 @@ class Identification:
         for f, v, (lo, hi) in zip(self.fields, self.value, self.ci95):
             if self.identifiable[f.name] and v != 0:
                 a, b = sorted((lo / v, hi / v))
-                parts.append(f"{f.name}={max(a, 0.0):.4g}:{b:.4g}")
+                digits = min(12, max(4, 2 + math.ceil(-math.log10(max(b - 1.0, 1e-12)))))
+                parts.append(f"{f.name}={max(a, 0.0):.{digits}g}:{b:.{digits}g}")
         return ",".join(parts)
 
     def to_dict(self) -> dict:
@@ -535,7 +549,7 @@ def identify(scene: Scene, data: Measurements, fields: tuple[FitField, ...] | st
         r = problem.residual(z)
         traj = problem.simulate(z)
         J = problem.jacobian(z, COV_STEP, central=True)
-        delta = _fidelity_step(problem, z, J)
+        delta = _fidelity_step(problem, scene, z, J)
     except _SimulationFailed as exc:
         raise SceneError(fields[0].name, fields[0].initial, f"the fitted model could not be simulated: {exc}") \
             from None
@@ -627,18 +641,17 @@ def _gauss_newton(problem: _Problem, z0: np.ndarray, max_iterations: int) -> _Pa
     return _Pass(z, max_iterations, False)
 
 
-def _fidelity_step(problem: _Problem, z: np.ndarray, J: np.ndarray) -> np.ndarray:
-    """The Gauss-Newton step (nf,) from the optimum z of the fitted model to the optimum of the next fidelity
-    (one mode more, exact shortening): J is nearly the same for both, so one simulation of the finer model at z
-    gives it. It is the fitted model's truncation error in the values: ``identify`` adds it to the values and
-    counts it into their std (see the module docstring)."""
-    fine = verify_high_fidelity(problem.scene, extra_modes=1)
-    if fine == problem.scene:
+def _fidelity_step(problem: _Problem, scene: Scene, z: np.ndarray, J: np.ndarray) -> np.ndarray:
+    """The Gauss-Newton step (nf,) from the optimum z of the fitted model to the optimum of ``scene``'s own model
+    (the one identified.toml describes; it has more modes than the fitted one, or the step is 0). J is nearly
+    the same for both, so one simulation of the scene's model at z gives it. It is the fitted model's
+    truncation error in the values: ``identify`` adds it to them and counts it into their std."""
+    if scene.model.modes <= problem.scene.model.modes or scene.model.rigid:
         return np.zeros_like(z)
-    fine_problem = _Problem(fine, problem.data, problem.fields, problem.rtol)
-    fine_problem.weights = problem.weights
-    r_fine = fine_problem.residual(z)
-    problem.simulations += fine_problem.simulations
+    fine = _Problem(scene, problem.data, problem.fields, problem.rtol)
+    fine.weights = problem.weights
+    r_fine = fine.residual(z)
+    problem.simulations += fine.simulations
     return np.linalg.lstsq(J, -r_fine, rcond=None)[0]
 
 
@@ -661,11 +674,13 @@ def _covariance(J: np.ndarray, r: np.ndarray, m: int, lag: int) -> tuple[np.ndar
     larger of the two variances. J^T J is inverted by eigen-decomposition: a direction whose eigenvalue is below
     SINGULAR x the largest has infinite variance (fields with a component in it are flagged)."""
     H = J.T @ J
-    lam, V = np.linalg.eigh(H)
-    top = max(float(lam[-1]), 1e-300)
-    null_dirs = lam <= SINGULAR * top
+    d = np.sqrt(np.diag(H))
+    dead = d <= 1e-300                       # a field that moves no residual at all
+    dn = np.where(dead, 1.0, d)
+    lam, V = np.linalg.eigh(H / np.outer(dn, dn))
+    null_dirs = lam <= SINGULAR * max(float(lam[-1]), 1e-300)     # a dead field's eigenvalue is 0
     inv = np.where(null_dirs, 0.0, 1.0 / np.where(null_dirs, 1.0, lam))
-    Hinv = (V * inv) @ V.T
+    Hinv = (V * inv) @ V.T / np.outer(dn, dn)
     g = (J * r[:, None]).reshape(-1, m, J.shape[1]).sum(axis=1)
     S = g.T @ g
     for lag_k in range(1, min(lag, g.shape[0] - 1) + 1):
@@ -674,7 +689,7 @@ def _covariance(J: np.ndarray, r: np.ndarray, m: int, lag: int) -> tuple[np.ndar
     C = Hinv @ S @ Hinv
     inflate = np.sqrt(np.maximum(1.0, np.diag(Hinv) / np.maximum(np.diag(C), 1e-300)))
     C = C * np.outer(inflate, inflate)
-    null = np.any(np.abs(V[:, null_dirs]) > 1e-6, axis=1) if null_dirs.any() else np.zeros(len(lam), bool)
+    null = np.any(np.abs(V[:, null_dirs]) > 1e-3, axis=1) | dead
     std = np.sqrt(np.clip(np.diag(C), 0.0, None))
     std[null] = np.inf
     with np.errstate(invalid="ignore", divide="ignore"):
