@@ -31,6 +31,7 @@ from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures
 from ocp.robust import parse_robust
 from ocp.identify_cli import add_identify_parser
+from ocp.comparison import INSENSITIVITY_POINTS
 from ocp.study import add_study_parser
 from ocp.verify import verify
 
@@ -186,7 +187,7 @@ def _cmd_slew(args) -> int:
     result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, scheme=args.scheme,
                           solver=args.solver, robust=args.robust, hold=args.hold,
                           compiled={"auto": "auto", "yes": True, "no": False}[args.compile])
-    comparison = compare_slews(scene, theta_T, T, vmax, imax, result)
+    comparison = compare_slews(scene, theta_T, T, vmax, imax, result, args.insensitivity_points)
     out = comparison.write(args.out)
     print(comparison.table())
     if not comparison.optimal_beats_rigid:
@@ -289,6 +290,7 @@ ATOL = _value(float, lambda v: 1e-20 <= v < 1, "must lie in [1e-20, 1) (CVODES f
 INTERVALS = _value(int, lambda v: MIN_INTERVALS <= v <= 4000, f"must be an integer in {MIN_INTERVALS}..4000 (fewer "
                    "intervals over-determine the rest-to-rest NLP; 4000 is 10 x the refinement's cap)")
 DEGREE = _value(int, lambda v: 1 <= v <= 5, "must be an integer in 1..5")
+CURVE_POINTS = _value(int, lambda v: v == 0 or 3 <= v <= 401, "must be 0 (no curve) or an integer in 3..401")
 DASK_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?"                      # [scheme://]HOST[:PORT]
                           r"(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)(?::(\d{1,5}))?")
 
@@ -458,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "payload.mass=0.1 (absolute SI values where the nominal is 0; see ocp/robust.py)")
     sl.add_argument("--K", type=INTERVALS, help="collocation intervals, 20 .. 4000 (default: the first two modes "
                                                 "resolved; refined if verification asks)")
+    sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
+                    help="values of the uncertain field (the robust band's first field; else EI over the first "
+                         f"frequency +-20 %%) on every design's insensitivity curve (default {INSENSITIVITY_POINTS}; "
+                         "0: none)")
     sl.add_argument("--degree", type=DEGREE, default=None,
                     help="collocation degree 1..5 (default: the lowest of 3, 4, 5 that resolves the first two modes "
                          "with K <= 400)")

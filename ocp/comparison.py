@@ -19,11 +19,13 @@ import numpy as np
 
 from model.scene import Scene
 from model.simulate import DriveSignal, write_summary
-from ocp.report import design_figures
+from ocp.report import design_figures, plot_comparison, plot_insensitivity
 from ocp.slew import BASELINES, SlewResult, baselines
-from ocp.verify import Verification, high_fidelity, verify
+from ocp.verify import Insensitivity, Verification, high_fidelity, insensitivity, verify
 
 DESIGNS = BASELINES + ("optimal",)
+INSENSITIVITY_POINTS = 21
+"""Values of the uncertain field on the main job's insensitivity curve (a 2 % step of EI over 0.64..1.44)."""
 log = logging.getLogger(__name__)
 
 
@@ -79,6 +81,7 @@ class Comparison:
     imax: float | None
     designs: dict
     result: SlewResult
+    insensitivity: Insensitivity | None = None
 
     @property
     def input_column(self) -> str:
@@ -104,6 +107,8 @@ class Comparison:
         opt.update(self.result.to_dict())
         opt.pop("same", None)
         opt["verified_better_than_rigid"] = bool(self.optimal_beats_rigid)
+        if self.insensitivity is not None:
+            out["insensitivity"] = self.insensitivity.to_dict()
         for name in self.designs:
             for which in ("same", "high_fidelity"):
                 rigid = self.residual("rigid", which)
@@ -123,6 +128,11 @@ class Comparison:
             if figures:
                 design_figures(out / f"{name}_figures", d.signal, {"model": d.same, "high-fidelity": d.high_fidelity},
                                self.T, self.theta_T)
+        if figures:
+            plot_comparison(out / "comparison.png", {n: d.same for n, d in self.designs.items()}, self.T,
+                            "V" if self.input_column == "voltage" else "N m")
+            if self.insensitivity is not None:
+                plot_insensitivity(out / "insensitivity.png", self.insensitivity)
         write_summary(out / "summary.json", self.summary())
         return out
 
@@ -155,8 +165,11 @@ class Comparison:
         return "\n".join(lines)
 
 
-def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult) -> Comparison:
-    """Verify the baselines of the request and collect them with the (already verified) optimal ``result``."""
+def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult,
+                  insensitivity_points: int = INSENSITIVITY_POINTS) -> Comparison:
+    """Verify the baselines of the request and collect them with the (already verified) optimal ``result``;
+    with ``insensitivity_points`` > 0 also every design's residual over the robust band's first field (default:
+    EI over the first frequency +-20 %, ``ocp.verify.insensitivity``) at that many values."""
     hifi = high_fidelity(scene)
     vmax, imax = result.vmax, result.imax
     designs = {}
@@ -169,7 +182,13 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
                                {k: v.verdict(vmax, imax) for k, v in runs.items()}, b.tuning)
     v = result.verification
     designs["optimal"] = Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})
-    return Comparison(scene, hifi, theta_T, T, vmax, imax, designs, result)
+    curve = None
+    if insensitivity_points and not scene.model.rigid:
+        log.info(f"insensitivity: every design at {insensitivity_points} values of the uncertain field")
+        band = next(((f, lo, hi) for f, (lo, hi) in result.robust.items()), None) if result.robust else None
+        curve = insensitivity(scene, {n: d.signal for n, d in designs.items()}, T, theta_T,
+                              designs["rigid"].same.metrics.residual_amplitude, band, insensitivity_points)
+    return Comparison(scene, hifi, theta_T, T, vmax, imax, designs, result, curve)
 
 
 def _same_signal(a: DriveSignal | None, b: DriveSignal) -> bool:

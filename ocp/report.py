@@ -102,3 +102,41 @@ def design_figures(out_dir: str | Path, signal: DriveSignal, runs: dict, T: floa
              plot_spectrum(out / "spectrum_current.png", "current", runs, T,
                            {k: v.metrics.current_residual_frequency_hz for k, v in runs.items()})]
     return [p for p in paths if p is not None]
+
+
+def plot_insensitivity(path: Path, curve) -> Path:
+    """Residual amplitude [m] (log) against the uncertain field's factor for every design of ``curve``
+    (``ocp.verify.Insensitivity``), with the level line (5 % of the yardstick) and the nominal marked."""
+    fig, ax = _axes(f"insensitivity to {curve.field}", f"{curve.field} / nominal", "residual amplitude [m]")
+    for name, r in curve.residual.items():
+        ax.semilogy(curve.factors, np.maximum(r, 1e-300), "-" if name == "optimal" else "--", lw=2 if name ==
+                    "optimal" else 1, label=f"{name} (width {curve.width(name):.3g})")
+    ax.axhline(curve.level, color="k", lw=0.8, ls=":", label=f"{100 * curve.level / curve.yardstick:g} % of the "
+               f"rigid residual")
+    ax.axvline(1.0, color="grey", lw=0.6)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, path)
+
+
+def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
+    """One page for every design (``{name: (Verification on the scene)}``): tip deflection over [0, 2T], a zoom on
+    the residual window [T, 2T], the drive input and the armature current (when the drive has one)."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7))
+    (tip, zoom), (drive, current) = axes
+    for name, v in designs.items():
+        tr = v.trajectory
+        style = dict(lw=2 if name == "optimal" else 0.9, label=name)
+        tip.plot(tr.t, tr["tip_deflection"], **style)
+        late = tr.t >= T
+        zoom.plot(tr.t[late], tr["tip_deflection"][late], **style)
+        if "voltage" in tr.input_names or "torque" in tr.input_names:
+            drive.plot(tr.t, tr[tr.input_names[0]], **style)
+        if _has(tr, "current"):
+            current.plot(tr.t, tr["current"], **style)
+    for ax, (title, ylabel) in zip(axes.ravel(), (("tip deflection", "m"), ("residual window [T, 2T]", "m"),
+                                                  ("drive input", unit), ("armature current", "A"))):
+        ax.set(title=title, xlabel="t [s]", ylabel=ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.axvline(T, color="k", lw=0.6, ls=":")
+    tip.legend(fontsize=7, ncol=2)
+    return _save(fig, path)

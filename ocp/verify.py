@@ -415,16 +415,102 @@ def band_points(scene: Scene, band: dict, points: int = 41, random_points: int =
 
 def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, points: int = 41,
                 random_points: int = 0, high_fidelity_check: bool = False, seed: int = 0,
-                **simulate_options) -> BandCheck:
+                rtol: float = 1e-8, atol: float = 1e-10) -> BandCheck:
     """The residual amplitude [m] of ``signal`` at every point of ``band_points(scene, band, ...)``, each point's
-    scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does."""
+    scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does. Points that share a model
+    structure (a band of EI, hub inertia or motor constants: parameters of one built model) are integrated as one
+    stacked system (``model.batch``, up to BATCH_SIZE a batch; a case's error is of the order of its own run's,
+    and a failing batch is simulated point by point)."""
+    from model.batch import BATCH_SIZE, simulate_batch
+    from model.dynamics import build_model, structure_key
     values = band_points(scene, band, points, random_points, seed)
-    residual = []
+    scenes = []
     for row in values:
         s = scene
         for name, v in zip(band, row):
             s = s.replace(name, float(v))
-        if high_fidelity_check:
-            s = high_fidelity(s)
-        residual.append(verify(s, signal, T, theta_T, **simulate_options).metrics.residual_amplitude)
-    return BandCheck(tuple(band), values, np.array(residual), "high_fidelity" if high_fidelity_check else "same")
+        scenes.append(high_fidelity(s) if high_fidelity_check else s)
+    t_end = 2.0 * T
+    t_out = np.linspace(0.0, t_end, int(round(t_end * 1000)) + 1)
+    groups: dict = {}
+    for k, s in enumerate(scenes):
+        groups.setdefault(structure_key(s), []).append(k)
+    residual = np.full(len(scenes), np.nan)
+    for members in groups.values():
+        for start in range(0, len(members), BATCH_SIZE):
+            chunk = members[start:start + BATCH_SIZE]
+            try:
+                if len(chunk) < 2 or signal.hold != "linear":
+                    raise SimulationFailed("simulated alone")
+                trajs = simulate_batch([build_model(scenes[k]) for k in chunk], [signal] * len(chunk), t_end,
+                                       t_out=t_out, rtol=rtol, atol=atol)
+            except SimulationFailed:
+                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol) for k in chunk]
+            for k, traj in zip(chunk, trajs):
+                residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
+    return BandCheck(tuple(band), values, residual, "high_fidelity" if high_fidelity_check else "same")
+
+
+INSENSITIVITY_BAND = (0.64, 1.44)
+"""EI factors of the default insensitivity curve: the first frequency +-20 % (f ~ sqrt(EI))."""
+INSENSITIVITY_LEVEL = 0.05
+"""The input-shaping literature's tolerance: a design is insensitive where it leaves at most 5 % of the yardstick."""
+
+
+@dataclass(frozen=True)
+class Insensitivity:
+    """Residual vibration against one uncertain field for several designs (the curve input shaping is judged by).
+
+    field: the dotted scene field; values (n,) its checked values (SI) and factors (n,) over the nominal;
+    residual: {design: (n,) residual amplitude [m]}; yardstick [m]: the rigid cycloid's residual on the nominal
+    scene; level [m]: INSENSITIVITY_LEVEL x yardstick; band: (lo, hi) of the field; widths: {design: the
+    frequency-equivalent width (sqrt of the factor range, for EI) of the widest interval around the nominal where
+    the residual stays below the level, or 0}.
+    """
+
+    field: str
+    values: np.ndarray
+    factors: np.ndarray
+    residual: dict
+    yardstick: float
+    level: float
+    band: tuple
+
+    def width(self, design: str) -> float:
+        """Width of the band of factors around the nominal (the longest run of checked points containing the
+        point closest to factor 1) where ``design`` leaves at most ``level`` [m]; in frequency terms for EI
+        (f ~ sqrt(EI): sqrt(hi) - sqrt(lo)), in factors otherwise; 0 if the nominal itself is above."""
+        ok = self.residual[design] <= self.level
+        k = int(np.argmin(np.abs(self.factors - 1.0)))
+        if not ok[k]:
+            return 0.0
+        lo = hi = k
+        while lo > 0 and ok[lo - 1]:
+            lo -= 1
+        while hi < ok.size - 1 and ok[hi + 1]:
+            hi += 1
+        f_lo, f_hi = self.factors[lo], self.factors[hi]
+        return float(np.sqrt(f_hi) - np.sqrt(f_lo)) if self.field == "arm.EI" else float(f_hi - f_lo)
+
+    def to_dict(self) -> dict:
+        return {"field": self.field, "values": self.values.tolist(), "factors": self.factors.tolist(),
+                "residual_amplitude": {k: v.tolist() for k, v in self.residual.items()},
+                "yardstick": self.yardstick, "level": self.level, "level_fraction": INSENSITIVITY_LEVEL,
+                "band": list(self.band), "width": {k: self.width(k) for k in self.residual}}
+
+
+def insensitivity(scene: Scene, signals: dict, T: float, theta_T: float, yardstick: float,
+                  band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
+    """The residual of each signal of ``signals`` ({design: DriveSignal}) over ``band`` = (field, lo, hi)
+    absolute (default: arm.EI over INSENSITIVITY_BAND of the nominal) at ``points`` evenly spaced values, on
+    ``scene`` (``verify_band``); ``yardstick`` [m] scales the INSENSITIVITY_LEVEL line."""
+    if band is None:
+        band = ("arm.EI", INSENSITIVITY_BAND[0] * scene.arm.EI, INSENSITIVITY_BAND[1] * scene.arm.EI)
+    field, lo, hi = band
+    table, _, key = field.partition(".")
+    nominal = float(getattr(getattr(scene, table), key))
+    checks = {name: verify_band(scene, sig, T, theta_T, {field: (lo, hi)}, points) for name, sig in signals.items()}
+    values = next(iter(checks.values())).values[:, 0]
+    factors = values / nominal if nominal else values
+    return Insensitivity(field, values, factors, {k: c.residual for k, c in checks.items()}, yardstick,
+                         INSENSITIVITY_LEVEL * yardstick, (lo, hi))
