@@ -155,8 +155,9 @@ def _print_design_table(summary: dict, runs: dict) -> None:
         print(f"  {row:<30}" + "".join(f"{'-':>14}" if c is None else f"{c:>14.6g}" for c in cells))
 
 
-def _show_progress() -> None:
-    """The INFO messages of ocp (the long steps of a slew) on stderr, each with the seconds since the start."""
+def _show_progress(enabled: bool = True) -> None:
+    """The INFO messages of ocp (the long steps of a slew) on stderr, each with the seconds since the start
+    (``enabled`` False: none)."""
     import logging
     import time
     start = time.perf_counter()
@@ -168,6 +169,8 @@ def _show_progress() -> None:
     logger = logging.getLogger("ocp")
     for old in [h for h in logger.handlers if getattr(h, "flexarm_progress", False)]:
         logger.removeHandler(old)      # one progress line a message when main() runs again in one process
+    if not enabled:
+        return
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(Elapsed())
     handler.flexarm_progress = True
@@ -178,7 +181,7 @@ def _show_progress() -> None:
 def _cmd_slew(args) -> int:
     from ocp.comparison import compare_slews
     from ocp.slew import optimal_slew
-    _show_progress()
+    _show_progress(not args.quiet)
     scene = load_scene(args.scene)
     theta_T, T = np.radians(args.angle_deg), args.time
     vmax = scene.limits.vmax if args.vmax is None else args.vmax
@@ -460,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "payload.mass=0.1 (absolute SI values where the nominal is 0; see ocp/robust.py)")
     sl.add_argument("--K", type=INTERVALS, help="collocation intervals, 20 .. 4000 (default: the first two modes "
                                                 "resolved; refined if verification asks)")
+    sl.add_argument("--quiet", action="store_true", help="do not print the stages on stderr as they go")
     sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
                     help="values of the uncertain field (the robust band's first field; else EI over the first "
                          f"frequency +-20 %%) on every design's insensitivity curve (default {INSENSITIVITY_POINTS}; "

@@ -10,10 +10,16 @@ from ocp.cli import main
 
 
 def test_impossible_slew_exits_nonzero_with_one_line(tmp_path, capsys):
+    """The stages printed before the feasibility check fails are progress lines ("flexarm: [  0.3 s] ..."); the
+    error is one line, the last; --quiet leaves only that line."""
     code = main(["slew", "em-Ke0.2", "--angle-deg", "45", "--time", "0.3", "--out", str(tmp_path)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code != 0 and len(err) == 1
-    assert "shortest feasible time" in err[0] and "Traceback" not in err[0]
+    errors = [line for line in err if line.startswith("flexarm: error:")]
+    assert code == 2 and len(errors) == 1 and err[-1] == errors[0]
+    assert all(line.startswith("flexarm: [") for line in err[:-1])
+    assert "shortest feasible time" in errors[0] and "Traceback" not in "".join(err)
+    code = main(["slew", "em-Ke0.2", "--angle-deg", "45", "--time", "0.3", "--out", str(tmp_path), "--quiet"])
+    assert code == 2 and capsys.readouterr().err.strip().splitlines() == errors
 
 
 @pytest.mark.slow
