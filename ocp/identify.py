@@ -45,7 +45,7 @@ import csv
 import dataclasses
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -60,15 +60,13 @@ from ocp.verify import peak_frequency, spectrum
 FITTABLE = ("arm.EI", "root.K_e", "hub.extra_inertia", "payload.mass", "payload.inertia", "motor.R_a",
             "motor.K_m", "motor.K_b", "motor.B", "model.damping")
 """Dotted scene fields ``identify`` can fit (the physics parameters)."""
-STRUCTURAL = ("root.K_e", "payload.mass", "payload.inertia")
-"""Fields that change the mode shapes: each value is a rebuilt model (the others are entries of p)."""
 MEASURED_COLUMNS = ("theta", "theta_dot", "current", "tip_deflection")
 """Columns a data file may carry (SI units: rad, rad/s, A, m), at least one."""
 DEFAULT_FIT_MODES = 2
 """Assumed modes of the fitted model (at most the scene's): the data's higher modes carry little energy, and each
 mode more costs ~2x per simulation (em-Ke0.2, 6 s: 0.5 s with 2 modes, 2.0 s with 3)."""
 BOUND_FACTOR = 10.0         # default bounds of a nonzero field: initial / 10 .. initial * 10
-FD_STEP = 1e-4              # forward-difference step of the Gauss-Newton Jacobian (relative to the field's scale)
+FD_STEP = 1e-4              # forward-difference step in z of the Gauss-Newton Jacobian (relative, for log fields)
 COV_STEP = 1e-3             # central-difference step of the covariance Jacobian: FD noise of CVODES at rtol 1e-8 is
                             # ~1e-7/1e-3 (measured 0.5 % on EI and 0.15 % on K_e against rtol 1e-12)
 MAX_RELATIVE_STD = 0.25     # std above a quarter of the value (or of the scale of a zero value): not identifiable
@@ -291,7 +289,6 @@ class Identification:
     trajectory: Trajectory
     wall_time_s: float
     message: str = ""
-    extra: dict = field(default_factory=dict)
 
     @property
     def ci95(self) -> np.ndarray:
@@ -324,8 +321,7 @@ class Identification:
                 "f1_hz": self.f1_hz, "f1_std_hz": self.f1_std_hz, "f1_from_current_hz": self.f1_from_current_hz,
                 "rms_residual": self.rms_residual, "noise_sigma": self.sigma, "status": self.status,
                 "message": self.message, "iterations": self.iterations, "simulations": self.simulations,
-                "robust_band": self.robust_band, "fit_modes": self.fit_modes, "wall_time_s": self.wall_time_s,
-                **self.extra}
+                "robust_band": self.robust_band, "fit_modes": self.fit_modes, "wall_time_s": self.wall_time_s}
 
 
 def _num(x) -> float | None:
@@ -569,7 +565,9 @@ def identify(scene: Scene, data: Measurements, fields: tuple[FitField, ...] | st
         size = abs(values[k]) if values[k] != 0 else f.scale
         why = None
         if null[k] or not np.isfinite(std[k]):
-            why = "no effect on the measured columns in some direction (J^T W J singular)"
+            partner = [fields[j].name for j in range(len(fields)) if j != k and null[j] and abs(corr[k, j]) == 1]
+            why = ((f"only a combination with {', '.join(partner)} is determined" if partner
+                    else "no effect on the measured columns") + ": J^T W J is singular")
         elif std[k] > MAX_RELATIVE_STD * size:
             partner = [fields[j].name for j in range(len(fields))
                        if j != k and abs(corr[k, j]) > MAX_CORRELATION]

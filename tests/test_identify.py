@@ -66,7 +66,8 @@ def test_a_field_pair_with_only_a_ratio_in_the_data_is_reported_not_identifiable
     data = simulated_measurements(scene, _slew(scene, 1.0), t, {"theta": 1e-5})
     result = identify(scene, data, "motor.R_a,motor.K_m")
     assert not any(result.identifiable.values())
-    assert result.status.startswith("not identifiable") and "motor.R_a" in result.status
+    assert result.status.startswith("not identifiable")
+    assert "motor.R_a (only a combination with motor.K_m is determined" in result.status
     summary = result.to_dict()
     assert summary["parameters"]["motor.K_m"]["std"] is None
     assert summary["robust_band"] == ""
