@@ -180,16 +180,24 @@ def _show_progress(enabled: bool = True) -> None:
 
 def _cmd_slew(args) -> int:
     from ocp.comparison import compare_slews
-    from ocp.slew import optimal_slew
+    from ocp.slew import optimal_slew, verified_minimum_time
     _show_progress(not args.quiet)
     scene = load_scene(args.scene)
-    theta_T, T = np.radians(args.angle_deg), args.time
+    theta_T = np.radians(args.angle_deg)
     vmax = scene.limits.vmax if args.vmax is None else args.vmax
     imax = scene.limits.imax if args.imax is None else args.imax
-    scene, _ = _resolved(scene, theta_T, T)
-    result = optimal_slew(scene, theta_T, T, vmax, imax, K=args.K, degree=args.degree, scheme=args.scheme,
-                          solver=args.solver, robust=args.robust, hold=args.hold,
-                          compiled={"auto": "auto", "yes": True, "no": False}[args.compile])
+    compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
+    if args.minimum_time:
+        scene, _ = _resolved(scene, theta_T, DEFAULT_TIME)
+        result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust, K=args.K,
+                                       degree=args.degree or 3, scheme=args.scheme, solver=args.solver,
+                                       compiled=compiled)
+    else:
+        scene, _ = _resolved(scene, theta_T, args.time)
+        result = optimal_slew(scene, theta_T, args.time, vmax, imax, K=args.K, degree=args.degree,
+                              scheme=args.scheme, solver=args.solver, robust=args.robust, hold=args.hold,
+                              compiled=compiled)
+    T = result.T
     comparison = compare_slews(scene, theta_T, T, vmax, imax, result, args.insensitivity_points)
     out = comparison.write(args.out)
     print(comparison.table())
@@ -274,6 +282,7 @@ def _value(kind: type, ok, reason: str):
     return parse
 
 
+DEFAULT_TIME = 4.0       # slew time T [s] of slew and design without --time
 MAX_SAMPLES = 10**6      # output samples: the 1 ms grid of a simulation (or verification over 2 T), input.csv
 MAX_WORKERS = 256        # local processes or LocalCluster workers; more only oversubscribe a machine
 MIN_INTERVALS = 20       # K >= the largest state count (19: 8 modes, hub, current) + 1, else the rest-to-rest NLP
@@ -344,8 +353,18 @@ def _check_limits(args, scene) -> None:
                 "is prescribed)")
 
 
+def _default_time(args) -> None:
+    """--time defaults to 4 s (a minimum-time slew chooses its own: a given --time is refused there)."""
+    if getattr(args, "minimum_time", False):
+        if args.time is not None:
+            _refuse("--time", f"{args.time:g}", "--minimum-time finds the slew time itself: give one or the other")
+    elif args.time is None:
+        args.time = DEFAULT_TIME
+
+
 def _check_slew(args) -> None:
     """The scene-dependent checks of ``flexarm slew``; ``args.robust`` becomes {field: (lo, hi)} (or None)."""
+    _default_time(args)
     scene = load_scene(args.scene)
     if scene.drive.kind == "angle":
         _refuse("scene", args.scene, "has an angle drive: optimal slews need a voltage or torque drive")
@@ -356,6 +375,7 @@ def _check_slew(args) -> None:
 
 
 def _check_design(args) -> None:
+    _default_time(args)
     scene = load_scene(args.scene)
     _check_limits(args, scene)
     _check_path("--out", args.out, folder=True)
@@ -415,7 +435,7 @@ def _add_slew_request(parser) -> None:
     parser.add_argument("scene", nargs="?", default=DEFAULT_SCENE, help="preset name or scene file")
     parser.add_argument("--angle-deg", type=ANGLE_DEG, default=45.0,
                         help="slew angle theta_T [deg], either sign, 1e-3 <= |theta_T| <= 3600 (default 45)")
-    parser.add_argument("--time", type=TIME, default=4.0, help="slew time T [s], 1e-3 .. 500 (default 4)")
+    parser.add_argument("--time", type=TIME, default=None, help="slew time T [s], 1e-3 .. 500 (default 4)")
     parser.add_argument("--vmax", type=LIMIT, help="input limit: voltage [V], or hub torque [N m] for a torque drive "
                                                    "(default: the scene's)")
     parser.add_argument("--imax", type=LIMIT, help="current limit [A], voltage drives only (default: the scene's)")
@@ -464,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     sl.add_argument("--K", type=INTERVALS, help="collocation intervals, 20 .. 4000 (default: the first two modes "
                                                 "resolved; refined if verification asks)")
     sl.add_argument("--quiet", action="store_true", help="do not print the stages on stderr as they go")
+    sl.add_argument("--minimum-time", action="store_true",
+                    help="the shortest slew within the limits with no residual vibration (free T; with --robust "
+                         "the samples share the input and T); the baselines are compared at that time")
     sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
                     help="values of the uncertain field (the robust band's first field; else EI over the first "
                          f"frequency +-20 %%) on every design's insensitivity curve (default {INSENSITIVITY_POINTS}; "

@@ -159,6 +159,11 @@ class Comparison:
                      f"(K = {r.K}, {r.scheme} degree {r.degree}, electrical pole {r.electrical}"
                      + (f", robust over {r.robust}" if r.robust else "") + ")"
                      + ("" if r.mesh_resolved else "; MESH UNDER-RESOLVED") + (f"; {r.note}" if r.note else ""))
+        if r.minimum_time:
+            mt = r.minimum_time
+            lines.append(f"  minimum time {mt['T']:.4g} s; rigid-body bound {mt['rigid_bound']:.4g} s; the rigid "
+                         f"bang-bang through ZVD {mt.get('zvd_shaped_bang_bang', math.nan):.4g} s, through EI "
+                         f"{mt.get('ei_shaped_bang_bang', math.nan):.4g} s")
         for name, d in self.designs.items():
             if not d.verified:
                 lines.append(f"  {name} not verified: {d.verdict_failure}")

@@ -55,9 +55,18 @@ exact-shortening simulation costs ~30 s in CasADi's virtual machine, 40x the sce
 REFINE_TOL = 1e-4
 """Refine the mesh while the re-simulated vibration energy at T is above this fraction of the rigid design's
 (an amplitude of 1 % of the rigid residual), and above 4 x what the collocation promised."""
-DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
+DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "kink": 1e-6, "copper": 0.0, "time": 1.0}
 """Objective weights (see ocp.collocation): vibration energy at T over E_ref (the rigid design's peak
-vibration energy during the slew), smoothness int (du~/dtau)^2 dtau with u~ = u / u_scale, copper losses."""
+vibration energy during the slew), slope int (du~/dtau)^2 dtau and kinks int (d^2u~/dtau^2)^2 dtau of
+u~ = u / u_scale (tau = t / T), copper losses.
+
+The kink penalty keeps the modes the model does not know to 1e-3 unexcited instead of cancelled by timing,
+which their truncation error undoes (em-cantilever 45 deg in 4 s, 24 V / 10 A, degree 5, K = 400; residual
+as % of the rigid design's on the scene / its high-fidelity scene): without it, 2 modes: 0.10 / 127 % (mode 2
+cancelled at the 2-mode model's frequency); slope weight 1e-3 instead: 0.10 / 127 % (a slope penalty still
+lets the optimum carry content at the modes' frequencies); kink 1e-8: 0.02 / 3.1 %, 1e-6: 0.13 / 2.3 %
+(ZVD: 1.3 / 2.6 %), 1e-4: 3.2 / 7.2 % (mode 1 no longer cancelled); 3 modes, kink 1e-6: 1.4 / 1.5 %
+(without: 2.0 / 33 %). scripts/bench_presets_vs_baselines.py measures every preset."""
 
 
 @dataclass(eq=False)
@@ -72,7 +81,8 @@ class SlewResult:
     scene (rigid_verification: its Verifications, rigid_signal: its drive); mismatch: collocation-vs-simulation differences at the knots; refinements: (K, E_col, E_sim)
     per solve; note: fallbacks and choices made; robust: the {field: (lo, hi)} band of a robust slew or None;
     mesh_resolved: False when the mesh refinement stopped at its limits with the re-simulation still disagreeing;
-    band_check: a robust slew's dense check of its band, {"same": BandCheck, "high_fidelity": BandCheck}.
+    band_check: a robust slew's dense check of its band, {"same": BandCheck, "high_fidelity": BandCheck};
+    minimum_time: a minimum-time slew's times [s] (``verified_minimum_time``), None otherwise.
     """
 
     scene: Scene
@@ -104,6 +114,7 @@ class SlewResult:
     robust: dict | None = None
     mesh_resolved: bool = True
     band_check: dict = field(default_factory=dict)
+    minimum_time: dict | None = None
 
     def residual_fraction(self, which: str = "same") -> float | None:
         """Residual amplitude as a fraction of the rigid design's on the same / high-fidelity scene."""
@@ -173,6 +184,8 @@ class SlewResult:
             out[f"{key}_residual_fraction_of_rigid"] = self.residual_fraction(key)
         if self.band_check:
             out["band_check"] = {k: v.to_dict() for k, v in self.band_check.items()}
+        if self.minimum_time is not None:
+            out["minimum_time"] = self.minimum_time
         out["verified"] = self.verified
         out["verdict"] = {k: v.to_dict() for k, v in self.verdicts.items()}
         return out
@@ -551,13 +564,14 @@ def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 400) -
 
 def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None = None, degree: int = 3,
                       scheme: str = "legendre", electrical: str = "auto", zero_vibration: bool = True,
-                      T_guess: float | None = None, solver: str = "fatrop",
+                      T_guess: float | None = None, solver: str = "fatrop", robust: dict | None = None,
                       compiled: bool | str = "auto") -> MinimumTime:
     """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
     vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: ``default_intervals`` at the
     cycloidal shortest time (the first mode alone was not enough: em-Ke0.2 at 24 V / 10 A reached T = 1.76 s
-    with 93 um re-simulated but 1.7 mm on the high-fidelity scene). ``compiled`` as in ``optimal_slew``.
-    Verify the result (``ocp.verify.verify``)."""
+    with 93 um re-simulated but 1.7 mm on the high-fidelity scene). ``robust`` as in ``optimal_slew``: the samples
+    share the input and T, and the worst one's vibration energy is driven to zero. ``compiled`` as in
+    ``optimal_slew``. Verify the result (``ocp.verify.verify``, or ``verified_minimum_time``)."""
     vmax, imax = _limits(scene, vmax, imax)
     if vmax is None and imax is None:
         raise InputError("a minimum-time slew needs vmax or imax")
@@ -566,16 +580,45 @@ def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None
     if K is None:
         K = default_intervals(scene, T_guess, degree, scheme)
     opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
-    model = build_model(opt_scene)
-    tr = transcribe(model, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True,
-                                   compiled=compiled))
-    ref = rigid_reference((model,), theta_T, T_guess, tr, vmax, imax)
+    models = tuple(build_model(s) for s in _sample_scenes(opt_scene, robust_band(scene, robust)))
+    log.info(f"minimum-time slew: building the NLP (K = {K}, degree {degree}, {len(models)} sample(s))")
+    tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True,
+                                    worst_case=len(models) > 1, compiled=compiled))
+    ref = rigid_reference(models, theta_T, T_guess, tr, vmax, imax)
     guess = tr.pack_guess(ref["xk"], ref["xc"], ref["u"], T_guess=1.0)
     w = {"vib": 1e4 if zero_vibration else 0.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
-    sol = tr.solve(T=T_guess, theta_T=theta_T, ps=[model.p], xscale=ref["xscale"], u_scale=ref["u_scale"],
-                   i_scale=ref["i_scale"], E_ref=ref["E_ref"], guess=guess, umax=vmax, imax=imax, weights=w,
-                   solver=solver, T_bounds=(0.05, 2.0))
+    sol = tr.solve(T=T_guess, theta_T=theta_T, ps=[m.p for m in models], xscale=ref["xscale"],
+                   u_scale=ref["u_scale"], i_scale=ref["i_scale"], E_ref=ref["E_ref"], guess=guess, umax=vmax,
+                   imax=imax, weights=w, solver=solver, T_bounds=(0.05, 2.0))
+    log.info(f"minimum-time slew: T = {sol.T:.4g} s ({sol.solver} {sol.status}, {sol.iterations} iterations)")
     return MinimumTime(sol.T, sol, scene)
+
+
+def verified_minimum_time(scene: Scene, theta_T: float, vmax=None, imax=None, *, robust: dict | None = None,
+                          **options) -> SlewResult:
+    """The minimum-time slew (``minimum_time_slew``, ``options`` passed on) as a verified SlewResult, its T the
+    slew time; ``minimum_time`` in its summary: T [s], the rigid-body bound under the same limits
+    (``rigid_minimum_time``) and what a shaper user would do, the rigid bang-bang passed through the ZVD and
+    EI shapers tuned to the drive-connected mode (the bound plus each shaper's duration [s])."""
+    vmax, imax = _limits(scene, vmax, imax)
+    band = robust_band(scene, robust)
+    mt = minimum_time_slew(scene, theta_T, vmax, imax, robust=band, **options)
+    sol = mt.solution
+    K = sol.t.size - 1
+    degree = sol.x_colloc.shape[2]
+    opt_scene, choice = optimisation_scene(scene, mt.T, K, options.get("electrical", "auto"))
+    res = SlewResult(scene, theta_T, mt.T, sol.signal, sol.solver, sol.status, sol.iterations, sol.solve_time_s,
+                     sol.solve_time_s, sol.objective, sol, K, degree, options.get("scheme", "legendre"), "linear",
+                     opt_scene, choice, vmax, imax, note=sol.note, robust=band or None)
+    bound = rigid_minimum_time(scene, theta_T, vmax, imax)
+    times = {"T": mt.T, "rigid_bound": bound}
+    if not scene.model.rigid and bound is not None:
+        f, zeta = shaper_tuning(scene)
+        for name in ("zvd", "ei"):
+            times[f"{name}_shaped_bang_bang"] = bound + make_shaper(name, f, zeta).duration
+    res.minimum_time = times
+    _verify_into(res)
+    return res
 
 
 def _cycloidal_shortest(scene, theta_T, vmax, imax) -> float:
