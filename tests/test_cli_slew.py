@@ -28,15 +28,23 @@ def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
     preset's 3 + 3 cost 2 min here, and the residual targets on the 3-mode preset are test_slew's)."""
     scene_file = tmp_path / "lab-link-1mode.toml"
     scene_file.write_text(scene_to_toml(load_scene("lab-link").with_model(modes=1)))
-    code = main(["slew", str(scene_file), "--angle-deg", "90", "--time", "0.6", "--K", "60", "--out", str(tmp_path)])
+    code = main(["slew", str(scene_file), "--angle-deg", "90", "--time", "0.6", "--K", "60", "--out", str(tmp_path),
+                 "--insensitivity-points", "5"])
     assert code == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
-    for name in ("rigid", "zv", "zvd", "ei", "optimal"):
+    for name in ("rigid", "zv", "zvd", "ei", "mzv", "ei2", "optimal"):
         assert (tmp_path / f"{name}_input.csv").is_file()
         entry = summary[name]
-        for key in ("residual_amplitude", "angle_error", "peak_voltage", "peak_current", "within_limits"):
+        for key in ("residual_amplitude", "angle_error", "peak_voltage", "peak_current", "within_limits", "verified",
+                    "verdict"):
             assert key in entry
+    assert summary["zvd"]["shaper_frequency_hz"] > 0 and summary["zvd"]["shaper_damping"] > 0
     assert summary["optimal"]["solver"] in ("fatrop", "ipopt") and summary["optimal"]["within_limits"]
+    assert summary["optimal"]["verified"]
+    curve = summary["insensitivity"]
+    assert curve["field"] == "arm.EI" and len(curve["factors"]) == 5 and set(curve["residual_amplitude"]) == set(
+        ("rigid", "zv", "zvd", "ei", "mzv", "ei2", "optimal"))
+    assert (tmp_path / "insensitivity.png").is_file() and (tmp_path / "comparison.png").is_file()
     assert summary["optimal"]["residual_amplitude"] < summary["zvd"]["residual_amplitude"]
     header = (tmp_path / "optimal_input.csv").read_text().splitlines()[0]
     assert header == "t,voltage"
