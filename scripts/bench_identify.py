@@ -5,7 +5,7 @@ Targets: data simulated by a different model than the fitted one (``ocp.verify.h
 6 s at 1 kHz, with white noise (current 1 mA, angle 1e-5 rad); the initial guess 10 % low in EI and 25 % high in
 K_e; fitted: arm.EI and root.K_e on the 2-mode model. Reported: errors against the truth, whether the truth lies
 in the 95 % intervals, f1 against the truth model's first coupled frequency, and the wall time (median of
-``--repeat`` fits, all in this run), once from (theta, current) and once from the current alone.
+``--repeat`` fits, all in this run; also the CPU time, which other work on the machine does not inflate), once from (theta, current) and once from the current alone.
 
 Loop: data from the truth em-Ke0.2 with EI 10 % above the preset (the 6-mode exact model), identified from the
 preset; then ``optimal_slew`` of 0.785398 rad in 2.2 s (24 V, 10 A) on the identified scene and on the preset, both
@@ -48,13 +48,15 @@ def make_data(truth, guess, seed: int = 0):
 
 
 def fit_report(label, guess, data, truth_values, f1_true, repeat):
-    walls, result = [], None
+    walls, cpus, result = [], [], None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = identify(guess, data, ",".join(truth_values))
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     row = {"case": label, "status": result.status, "iterations": result.iterations,
            "simulations": result.simulations, "wall_s_median": statistics.median(walls), "walls_s": walls,
+           "cpu_s_median": statistics.median(cpus), "cpus_s": cpus,
            "f1_hz": result.f1_hz, "f1_true_hz": f1_true, "f1_error": result.f1_hz / f1_true - 1,
            "f1_std_hz": result.f1_std_hz, "f1_from_current_hz": result.f1_from_current_hz,
            "f1_from_current_error": (None if result.f1_from_current_hz is None
@@ -65,7 +67,7 @@ def fit_report(label, guess, data, truth_values, f1_true, repeat):
         row[name] = {"value": float(result.value[k]), "error": float(result.value[k] / true - 1),
                      "std": float(result.std[k]), "ci95": [float(lo), float(hi)], "truth_inside": bool(lo <= true <= hi)}
     print(f"{label}: {result.status}, {result.iterations} iterations, {result.simulations} simulations, "
-          f"wall {row['wall_s_median']:.1f} s (median of {repeat})")
+          f"wall {row['wall_s_median']:.1f} s, CPU {row['cpu_s_median']:.1f} s (medians of {repeat})")
     for name in truth_values:
         r = row[name]
         print(f"  {name:<9} {r['value']:.6g} error {100 * r['error']:+.3f} % std {r['std']:.3g} "

@@ -37,8 +37,8 @@ def test_cli_recovers_the_parameters_of_self_generated_noiseless_data(tmp_path):
     are the integration error, and the std says only that the data fix the values to that level.)"""
     scene = load_scene("em-Ke0.2").with_model(modes=2)
     truth = scene.replace("arm.EI", 75.0 * 1.08).replace("root.K_e", 0.2 * 0.85)
-    t = np.linspace(0.0, 3.0, 3001)
-    data = simulated_measurements(truth, _slew(scene, 1.0), t, {"theta": 0.0, "current": 0.0})
+    t = np.linspace(0.0, 2.0, 2001)
+    data = simulated_measurements(truth, _slew(scene, 0.8), t, {"theta": 0.0, "current": 0.0})
     scene_file, data_file, out = tmp_path / "guess.toml", tmp_path / "data.csv", tmp_path / "out"
     scene_file.write_text(scene_to_toml(scene))
     data.to_csv(data_file)
