@@ -41,7 +41,13 @@ log = logging.getLogger(__name__)
 
 ELECTRICAL = ("auto", "keep", "eliminate")
 ROBUST_POINTS = 9
-"""Robust samples along each field of the band, evenly spaced from its lo to its hi (see ``_sample_scenes``)."""
+"""Fewest robust samples along each field of the band, evenly spaced from its lo to its hi (``_sample_scenes``)."""
+ROBUST_FREQUENCY_STEP = 0.0125
+"""Largest relative step of the first drive-connected frequency between neighbouring robust samples of a field:
+more samples for a field whose band moves the mode more (em-Ke0.2, EI +-10 %: steps of 2.5 % of EI, 1.25 % of
+the frequency, kept the band below ZVD between the samples; 5 % steps left 1.8 x ZVD there)."""
+MAX_ROBUST_POINTS = 33
+"""Most robust samples a field (EI x 0.64..1.44, the first frequency +-20 %, takes 33)."""
 MAX_K = 400
 """Most collocation intervals of the default mesh and its refinement; beyond, the degree is raised (DEGREES)."""
 DEGREES = (3, 4, 5)
@@ -332,8 +338,9 @@ def robust_band(scene: Scene, robust: dict | None) -> dict[str, tuple[float, flo
 
 def _sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[Scene]:
     """The nominal scene first; then, along each field of the ``band`` ({field: (lo, hi)}, see ``robust_band``),
-    ROBUST_POINTS evenly spaced values from lo to hi (the other fields nominal; a value equal to the nominal is
-    skipped); then, for two or more fields, the corners of the band.
+    ``robust_points`` evenly spaced values from lo to hi (the other fields nominal; a value equal to the nominal
+    is skipped); then, for two or more fields, the corners of the band. The samples thus grow with the number of
+    fields, not as a grid.
 
     Sparser samples left the band between them unprotected (em-Ke0.2, EI +-10 %, worst residual against ZVD's
     at the same EI): {0.9, 1, 1.1} left 0.80 mm at EI x 0.95 (15 x ZVD); steps of 5 % left 40 um at x 0.925
@@ -342,7 +349,7 @@ def _sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[S
     for name, (lo, hi) in band.items():
         table, _, key = name.partition(".")
         nominal = getattr(getattr(scene, table), key)
-        out += [scene.replace(name, float(v)) for v in np.linspace(lo, hi, ROBUST_POINTS)
+        out += [scene.replace(name, float(v)) for v in np.linspace(lo, hi, robust_points(scene, name, lo, hi))
                 if not math.isclose(v, nominal, rel_tol=1e-12, abs_tol=0.0)]
     if len(band) > 1:
         for corner in itertools.product(*[[(n, lo), (n, hi)] for n, (lo, hi) in band.items()]):
@@ -351,6 +358,16 @@ def _sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[S
                 s = s.replace(name, value)
             out.append(s)
     return out
+
+
+def robust_points(scene: Scene, name: str, lo: float, hi: float) -> int:
+    """Samples along one field of a band: enough that the first drive-connected frequency moves by at most
+    ROBUST_FREQUENCY_STEP between neighbours (ROBUST_POINTS..MAX_ROBUST_POINTS; ROBUST_POINTS for a rigid arm)."""
+    if scene.model.rigid:
+        return ROBUST_POINTS
+    f_lo, f_hi = (drive_modes(build_model(scene.replace(name, v))).natural_frequency_hz[0] for v in (lo, hi))
+    steps = math.ceil(abs(math.log(f_hi / f_lo)) / ROBUST_FREQUENCY_STEP - 1e-9)
+    return int(min(max(steps + 1, ROBUST_POINTS), MAX_ROBUST_POINTS))
 
 
 def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = None, imax: float | None = None,
