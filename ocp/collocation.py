@@ -18,13 +18,14 @@ Input parameterisation, exactly what the exported ``DriveSignal`` holds:
   the jump penalty stays stage-wise.
 
 Layout (fatrop's stage structure): variables ``[z_0, w_0, z_1, w_1, ..., z_K]`` with the stage state
-z_k = [x~ of every sample, v~_k (linear) or u~_{k-1} (zoh), (T~ for free time), (eta, the epigraph variable
-of a worst-case objective)] and the stage control w_k = [s~_k or u~_k, collocation states of every sample];
+z_k = [x~ of every sample, v~_k (linear) or u~_{k-1} (zoh), the previous increment s~_{k-1} (linear) or jump
+u~_{k-1} - u~_{k-2} (zoh) for the kink penalty, (T~ for free time), (eta, the epigraph variable of a worst-case
+objective)] and the stage control w_k = [s~_k or u~_k, collocation states of every sample];
 constraints per stage in order: the gap z_{k+1} - F(z_k, w_k) = 0 (x_{k+1} enters with coefficient +1),
 then the collocation equations and the path rows of stage k; last, the terminal rows of stage K.
-Rest at theta = 0 at t = 0 (input starting from 0: a voltage jump at 0 would excite the electrical
-pole the mesh does not resolve) and hub at rest at theta_T at T (theta_dot = 0, current 0, input 0 for the
-linear hold) are bounds on z_0 and z_K.
+Rest at theta = 0 at t = 0 (input starting from 0 with a zero previous increment: a voltage jump at 0 would
+excite the electrical pole the mesh does not resolve) and hub at rest at theta_T at T (theta_dot = 0, current 0,
+input 0 for the linear hold) are bounds on z_0 and z_K.
 
 Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T; every other
 sample counts its whole mechanical energy at T (the hub's motion included) in place of the vibration energy.
@@ -40,6 +41,9 @@ Objective (dimensionless, documented weights)::
     w_vib * E(T) / E_ref          vibration_energy output at T (U + 1/2 q_dot' M_qq q_dot) [J] over E_ref [J],
                                    mean over samples, or the worst one via an epigraph variable
   + w_smooth * int_0^1 (du~/dtau)^2 dtau     (linear hold: sum s~_k^2 / h; zoh: sum of squared jumps / h)
+  + w_kink * int_0^1 (d^2u~/dtau^2)^2 dtau  (sum over the knots of (s~_k - s~_{k-1})^2 / h^3, the kinks from
+                                              rest at 0 and to the zero input after T included; zoh: of the
+                                              jumps' differences)
   + w_copper * int_0^1 (i / i_scale)^2 dtau  (Gauss weights of the collocation points; R_a i^2 in units of
                                               R_a i_scale^2)
   + w_time * T / T_ref                        (free time only)
@@ -220,7 +224,8 @@ class Transcription:
     def _build(self):
         o, S, nx, d = self.opts, self.S, self.nx, self.d
         self.i_u = S * nx                              # the input-memory entry of z
-        nz = S * nx + 1
+        self.i_du = S * nx + 1                         # the previous increment (kink penalty)
+        nz = S * nx + 2
         self.i_T = nz if o.free_time else None
         nz += 1 if o.free_time else 0
         self.i_eta = nz if (o.worst_case and S > 1) else None
@@ -228,24 +233,25 @@ class Transcription:
         self.nz = nz
         self.nw = 1 + S * d * nx
         # NLP parameters: T (T_ref for free time), theta_T, p of every sample, x scales, u_scale, i_scale,
-        # E_ref, w_vib, w_smooth, w_copper, w_time, the tip/theta_dot scales, the interval h = 1/K (a parameter,
-        # so that the stage code does not depend on K) and the objective scale
-        self.n_par = 2 + S * self.np + nx + 11
+        # E_ref, w_vib, w_smooth, w_copper, w_time, w_kink, the tip/theta_dot scales, the interval h = 1/K (a
+        # parameter, so that the stage code does not depend on K) and the objective scale
+        self.n_par = 2 + S * self.np + nx + 12
         z, w, zn, P = (ca.SX.sym("z", nz), ca.SX.sym("w", self.nw), ca.SX.sym("zn", nz),
                        ca.SX.sym("P", self.n_par))
-        T, theta_T, ps, xs, us, iscale, Eref, wv, ws, wc, wt, tipscale, thdscale, h, _ = self._unpack(P)
+        T, theta_T, ps, xs, us, iscale, Eref, wv, ws, wc, wt, wk, tipscale, thdscale, h, _ = self._unpack(P)
         T_eff = T * z[self.i_T] if o.free_time else T
         # input at the collocation points
         if o.hold == "linear":
             u_pts = [z[self.i_u] + self.tau[j] * w[0] for j in range(d)]
             u_knot = z[self.i_u]
             u_next = z[self.i_u] + w[0]
-            smooth = w[0] ** 2 / h
         else:
             u_pts = [w[0]] * d
             u_knot = w[0]
             u_next = w[0]
-            smooth = (w[0] - z[self.i_u]) ** 2 / h
+        du = u_next - z[self.i_u]                      # this interval's increment (linear) / jump (zoh)
+        smooth = du ** 2 / h
+        kink = (du - z[self.i_du]) ** 2 / h ** 3
         gap, coll, path = [], [], []
         copper = 0
         for s, m in enumerate(self.models):
@@ -272,6 +278,7 @@ class Transcription:
             if s == 0 and o.hold == "linear":
                 path += [u_pts[j] for j in range(d)]   # the input at the collocation points (knots: bounds)
         gap.append(zn[self.i_u] - u_next)
+        gap.append(zn[self.i_du] - du)
         if o.free_time:
             gap.append(zn[self.i_T] - z[self.i_T])
         if self.i_eta is not None:
@@ -279,7 +286,7 @@ class Transcription:
         self.n_gap, self.n_coll, self.n_path = nz, S * d * nx, len(path)
         g = ca.vertcat(*gap, *coll, *path)
         f_scale = P[self.n_par - 1]
-        L = f_scale * (ws * smooth + wc * copper)
+        L = f_scale * (ws * smooth + wk * kink + wc * copper)
         self.stage = ca.Function("stage", [z, w, zn, P], [g, L], ["z", "w", "zn", "P"], ["g", "L"],
                                  {"cse": True})
         # terminal: vibration energy of every sample
@@ -294,6 +301,9 @@ class Transcription:
         else:
             gK = ca.SX.zeros(0, 1)
             LK = wv * sum(E) / S
+        # the last kink: to the zero input after T (linear: u_K = 0 is a bound; zoh: the jump from u_{K-1} to 0)
+        du_after = 0.0 if o.hold == "linear" else -z[self.i_u]
+        LK = LK + wk * (du_after - z[self.i_du]) ** 2 / h ** 3
         if o.free_time:
             LK = LK + wt * z[self.i_T]
         self.n_term = gK.numel()
@@ -312,7 +322,7 @@ class Transcription:
         ps = [P[2 + s * npar: 2 + (s + 1) * npar] for s in range(S)]
         o = 2 + S * npar
         xs = P[o:o + nx]
-        rest = [P[o + nx + k] for k in range(11)]
+        rest = [P[o + nx + k] for k in range(12)]
         return (T, theta_T, ps, xs, *rest)
 
     # ---- solver -------------------------------------------------------------------------------------
@@ -335,9 +345,9 @@ class Transcription:
 
     def parameters(self, T, theta_T, ps, xscale, u_scale, i_scale, E_ref, weights, tip_scale=1.0,
                    thd_scale=1.0) -> np.ndarray:
-        w = {"vib": 1.0, "smooth": 1e-3, "copper": 0.0, "time": 1.0, **(weights or {})}
+        w = {"vib": 1.0, "smooth": 1e-3, "copper": 0.0, "time": 1.0, "kink": 0.0, **(weights or {})}
         return np.r_[T, theta_T, np.concatenate([np.asarray(p, float) for p in ps]), xscale, u_scale, i_scale,
-                     E_ref, w["vib"], w["smooth"], w["copper"], w["time"], tip_scale, thd_scale, self.h,
+                     E_ref, w["vib"], w["smooth"], w["copper"], w["time"], w["kink"], tip_scale, thd_scale, self.h,
                      1.0 if self.opts.free_time else FIXED_TIME_OBJECTIVE_SCALE]
 
     def bounds(self, theta_T, xscale, u_scale, i_scale, umax, imax, thd_max=None, tip_max=None,
@@ -362,6 +372,7 @@ class Transcription:
         # initial rest at theta = 0
         lbx[:S * nx] = ubx[:S * nx] = 0.0
         lbx[self.i_u] = ubx[self.i_u] = 0.0   # the drive starts from 0 (linear: no jump at t = 0)
+        lbx[self.i_du] = ubx[self.i_du] = 0.0  # ... at rest (the first increment is a kink from zero slope)
         # terminal: hub at rest at theta_T, current 0, input 0 (linear hold)
         o = K * (nz + nw)
         lbx[o + th] = ubx[o + th] = theta_T / xscale[th]   # signed; the nominal sample only (module docstring)
@@ -400,10 +411,12 @@ class Transcription:
                 v[o + s * nx:o + (s + 1) * nx] = x_knots[s, k]
             if self.opts.hold == "linear":
                 v[o + self.i_u] = u_knots[k]
+                v[o + self.i_du] = u_knots[k] - u_knots[k - 1] if k > 0 else 0.0
                 if k < K:
                     v[o + nz] = u_knots[k + 1] - u_knots[k]
             else:
                 v[o + self.i_u] = u_knots[k - 1] if k > 0 else 0.0
+                v[o + self.i_du] = u_knots[k - 1] - (u_knots[k - 2] if k > 1 else 0.0) if k > 0 else 0.0
                 if k < K:
                     v[o + nz] = u_knots[k]
             if self.opts.free_time:
