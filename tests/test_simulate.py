@@ -255,8 +255,12 @@ def near_hinged_slew():
 
 
 def test_run_outside_validity_integrates_but_is_flagged():
+    """Past NL4's validity the run is flagged, not stopped; this one even reaches a slope of 90 deg at 0.65 s,
+    where by default it stops (stop_when_diverged); integrating on, it is still flagged."""
     scene, signal = near_hinged_slew()
-    tr = simulate(scene, signal, 1.0, method="adams")
+    stopped = simulate(scene, signal, 1.0, method="adams")
+    assert not stopped.success and "90 deg" in stopped.message and 0.2 < stopped.t[-1] < 1.0
+    tr = simulate(scene, signal, 1.0, method="adams", stop_when_diverged=False)
     v = tr.validity
     assert tr.success and tr.message == "ok"                         # the integration itself is fine
     assert not tr.valid and v.level == "NL4" and v.limit_slope_sq == VALIDITY_LIMITS["NL4"] == 0.1
