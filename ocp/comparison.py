@@ -4,8 +4,9 @@
 scene and on its high-fidelity version (``ocp.verify.high_fidelity``) and takes the optimal slew's own
 verification from ``result`` (an ``ocp.slew.SlewResult``); ``Comparison.summary()`` is the ``summary.json`` of
 ``flexarm slew`` (one entry per design name: ``residual_amplitude`` [m], ``angle_error`` [rad], ``peak_voltage``
-[V], ``peak_current`` [A], ``peak_torque`` [N m], ``within_limits``, the high-fidelity figures, and for the
-optimal slew its solver figures), ``Comparison.write(out)`` writes the CSV files and figures.
+[V], ``peak_current`` [A], ``peak_torque`` [N m], ``within_limits``, ``verified`` and the ``verdict`` on both
+scenes, the high-fidelity figures, a shaped design's tuning, and for the optimal slew its solver figures; and the
+``insensitivity`` curves), ``Comparison.write(out)`` writes the CSV files and figures.
 """
 
 from __future__ import annotations

@@ -3,8 +3,10 @@
 ``optimal_slew(scene, theta_T, T, vmax, imax)`` designs a piecewise-linear (or piecewise-constant) drive on
 the scene's own model and returns a ``SlewResult`` whose ``signal`` is exactly the transcribed input.
 A slew is only reported after verification: the signal is re-simulated by CVODES on the same scene and on a
-higher-fidelity one (``ocp.verify.high_fidelity``); if the same-model residual vibration energy at T is
-clearly worse than the collocation promised, the mesh is refined (K doubled) and the NLP re-solved.
+higher-fidelity one (``ocp.verify.high_fidelity``) and judged by its verdicts (``SlewResult.verdicts``); if the
+same-model residual vibration energy at T is clearly worse than the collocation promised, the mesh is refined
+(K doubled, then the degree raised) and the NLP re-solved, and the result says when refinement stopped at its
+limits. Any sign of theta_T.
 
 The fast electrical pole (``electrical``): "keep" optimises with the current state (Radau collocation is
 L-stable, so a stiff current is resolved consistently); "eliminate" optimises on ``model.inductance =
@@ -12,8 +14,9 @@ false`` (algebraic current) and verifies on the scene's inductance model; "auto"
 L_a/R_a is below 2 % of the interval length T/K, i.e. when the pole is far faster than anything the mesh
 can represent (lab-link: 0.07 ms vs 6 ms; em-*: 2 ms vs 22 ms is kept).
 
-Also here: baselines (rigid cycloidal, ZV/ZVD/EI-shaped to the first coupled mode, same total time),
-robust slews (one input, several parameter samples: mean or worst residual energy), and minimum-time slews.
+Also here: baselines (the rigid cycloid and the cycloid through the shapers of BASELINES, tuned to the
+drive-connected first mode, same total time), robust slews (one input, parameter samples across a band: mean or
+worst residual energy, then a dense check of the band), and minimum-time slews (robust too).
 """
 
 from __future__ import annotations
