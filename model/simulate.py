@@ -325,8 +325,7 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     p = model.p if p is None else np.asarray(p, dtype=float)
     level = model.scene.model.level
     guarded = stop_when_diverged and level in BREAKDOWN_SLOPE_SQ and "max_slope_sq" in model.output_names
-    ode = _guarded_ode(model.ode, model.output, model.output_names, BREAKDOWN_SLOPE_SQ[level],
-                       model.scene.arm.length) if guarded else model.ode
+    ode, measure = _guarded_ode(model, BREAKDOWN_SLOPE_SQ[level]) if guarded else (model.ode, None)
     ode = compile_function(ode) if compiled else ode
     checked = stop_when_invalid and "max_slope_sq" in model.output_names and level in VALIDITY_LIMITS
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
@@ -369,13 +368,13 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     u_all = signal(t_all)
     y_all = _outputs(model, x_all, u_all, p)
     if guarded:
-        broken = _breakdown(model, y_all, BREAKDOWN_SLOPE_SQ[level])
+        broken, values = _breakdown(measure, x_all, BREAKDOWN_SLOPE_SQ[level])
         if broken.any():
             k = int(np.argmax(broken))
             t_all, x_all, u_all, y_all = t_all[:k + 1], x_all[:k + 1], u_all[:k + 1], y_all[:k + 1]
+            reason = _breakdown_reason(values[k], BREAKDOWN_SLOPE_SQ[level], model.scene.arm.length)
             success, message = False, (f"stopped at t = {t_all[-1]:.4g} s: the arm left the {level} model by a "
-                                       f"wide margin ({_breakdown_reason(model, y_all[-1], level)}); "
-                                       f"stop_when_diverged=False integrates on")
+                                       f"wide margin ({reason}); stop_when_diverged=False integrates on")
     slope_sq = y_all[:, model.output_index("max_slope_sq")] if "max_slope_sq" in model.output_names else None
     stats = {"wall_time_s": time.perf_counter() - start, "segments": len(bounds) - 1, "nsteps": n_steps,
              "method": method, "rtol": rtol, "atol": atol}
@@ -386,30 +385,43 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     return traj
 
 
+def _guarded_ode(model: Model, slope_sq_limit: float) -> tuple[ca.Function, ca.Function]:
+    """``model.ode`` with its state frozen (xdot = 0) once the slope v_s^2 reaches slope_sq_limit at a quadrature
+    node or an end of the arm, or |tip deflection| the arm length: past the breakdown the integrator steps over a
+    constant and the run ends at once (``simulate``); and ``measure(x) -> (max v_s^2, |v(l)| / l)``, the same test's
+    quantities. It uses the modal coordinates only (v_s = Phi' q, v(l) = l phi(1) q: a few dozen instructions), so
+    the guarded ode costs what the ode costs and compiles as fast."""
+    return _guard(model.ode, tuple(model.state_names), model.modes, model.scene.arm.length, slope_sq_limit)
+
+
 @functools.lru_cache(maxsize=64)
-def _guarded_ode(ode: ca.Function, output: ca.Function, output_names: tuple, slope_sq_limit: float,
-                 length: float) -> ca.Function:
-    """``ode`` with its state frozen (xdot = 0) once v_s^2 >= slope_sq_limit or |tip deflection| >= length [m]:
-    past the breakdown the integrator steps over a constant and the run ends at once (``simulate``)."""
+def _guard(ode: ca.Function, state_names: tuple, modes, length: float,
+           slope_sq_limit: float) -> tuple[ca.Function, ca.Function]:
+    from .modes import quadrature_tables
+    tab = quadrature_tables(modes)
     x, u, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "p")))
-    y = output(x, u, p)
-    broken = ca.logic_or(y[output_names.index("max_slope_sq")] >= slope_sq_limit,
-                         ca.fabs(y[output_names.index("tip_deflection")]) >= length)
-    return ca.Function("ode", [x, u, p], [ca.if_else(broken, ca.SX.zeros(ode.size1_in(0)), ode(x, u, p))],
-                       ["x", "u", "p"], ["xdot"])
+    q = ca.vertcat(*[x[state_names.index(f"q{k + 1}")] for k in range(modes.n)])
+    slope = ca.mtimes(ca.DM(np.r_[tab.dphi, tab.dphi_tip[None, :], tab.dphi_root[None, :]]), q)
+    slope_sq, tip = ca.mmax(slope * slope), ca.fabs(ca.dot(ca.DM(tab.phi_tip), q))
+    broken = ca.logic_or(slope_sq >= slope_sq_limit, tip >= 1.0)
+    guarded = ca.Function("ode", [x, u, p], [ca.if_else(broken, ca.SX.zeros(ode.size1_in(0)), ode(x, u, p))],
+                          ["x", "u", "p"], ["xdot"])
+    return guarded, ca.Function("measure", [x], [ca.vertcat(slope_sq, tip)])
 
 
-def _breakdown(model: Model, y: np.ndarray, slope_sq_limit: float) -> np.ndarray:
-    """Whether each output row (n, ny) is past the breakdown of ``_guarded_ode`` (n,) bool."""
-    return ((y[:, model.output_index("max_slope_sq")] >= slope_sq_limit)
-            | (np.abs(y[:, model.output_index("tip_deflection")]) >= model.scene.arm.length))
+def _breakdown(measure: ca.Function, x: np.ndarray, slope_sq_limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Whether each state row of x (n, nx) is past the breakdown of ``_guarded_ode`` (n,) bool, and the measured
+    (max v_s^2, |v(l)| / l) there (n, 2)."""
+    values = np.array(measure.map(x.shape[0])(x.T)).T
+    return (values[:, 0] >= slope_sq_limit) | (values[:, 1] >= 1.0), values
 
 
-def _breakdown_reason(model: Model, y: np.ndarray, level: str) -> str:
-    slope_sq, tip = y[model.output_index("max_slope_sq")], y[model.output_index("tip_deflection")]
-    if slope_sq >= BREAKDOWN_SLOPE_SQ[level]:
-        return f"v_s^2 = {slope_sq:.3g} >= {BREAKDOWN_SLOPE_SQ[level]:g}: a slope past {math.degrees(math.asin(min(1.0, math.sqrt(BREAKDOWN_SLOPE_SQ[level])))):.3g} deg"
-    return f"tip deflection {tip:.3g} m, longer than the {model.scene.arm.length:g} m arm"
+def _breakdown_reason(values: np.ndarray, slope_sq_limit: float, length: float) -> str:
+    """The breakdown in words from the measured (max v_s^2, |v(l)| / l) of one state."""
+    if values[0] >= slope_sq_limit:
+        deg = math.degrees(math.asin(min(1.0, math.sqrt(slope_sq_limit))))
+        return f"v_s^2 = {values[0]:.4g} >= {slope_sq_limit:g}: a slope past {deg:.3g} deg"
+    return f"tip deflection {values[1] * length:.4g} m, longer than the {length:g} m arm"
 
 
 def _outputs(model: Model, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
