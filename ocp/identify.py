@@ -73,8 +73,8 @@ MAX_RELATIVE_STD = 0.25     # std above a quarter of the value (or of the scale 
 MAX_CORRELATION = 0.999     # |correlation| above this, a poorly determined field is named with its partner
 STEP_TOL = 0.2             # Gauss-Newton stops when a step is below this fraction of every field's std
 COST_TOL = 1e-10            # ... or the cost decreases by less than this fraction
-XTOL = 1e-6                # ... or, when no step decreases the cost, the step is below this (relative): the
-                            # integration's accuracy (rtol 1e-8) floors the cost there
+XTOL = 1e-6                 # ... or the step is below this (relative): the integration's accuracy (rtol 1e-8)
+                            # floors the cost there, and noiseless data would iterate on that floor
 MAX_REJECTIONS = 6          # rejected (damped more) trial steps before the pass gives up
 HAC_PERIODS = 2.0           # Newey-West lag of the covariance: two first-mode periods (the residuals' correlation)
 SINGULAR = 1e-7             # eigenvalues of the correlation form of J^T W J below SINGULAR x the largest are null
@@ -608,9 +608,9 @@ def _gauss_newton(problem: _Problem, z0: np.ndarray, max_iterations: int) -> _Pa
     """Levenberg-Marquardt-damped Gauss-Newton within the bounds, on forward-difference Jacobians.
 
     Converged when the Gauss-Newton step moves every field by less than STEP_TOL of its current standard
-    deviation, or the cost stops decreasing (relative COST_TOL), or, when no damped step decreases the cost,
-    the Gauss-Newton step is below XTOL. (Geodesic acceleration, Transtrum & Sethna 2012, was tried: one more
-    simulation per iteration, its correction was rejected at every step on em-Ke0.2.)"""
+    deviation or by less than XTOL, or the cost stops decreasing (relative COST_TOL). (Geodesic acceleration,
+    Transtrum & Sethna 2012, was tried: one more simulation per iteration, its correction was rejected at every
+    step on em-Ke0.2.)"""
     lo = np.array([f.z(f.lo) for f in problem.fields])
     hi = np.array([f.z(f.hi) for f in problem.fields])
     z, r = z0.copy(), problem.residual(z0)
@@ -621,7 +621,7 @@ def _gauss_newton(problem: _Problem, z0: np.ndarray, max_iterations: int) -> _Pa
         D = np.diag(np.maximum(np.diag(H), 1e-300))
         std = np.sqrt(np.abs(np.diag(np.linalg.pinv(H))))
         gn = np.clip(z + np.linalg.lstsq(J, -r, rcond=None)[0], lo, hi) - z
-        if np.all(np.abs(gn) <= STEP_TOL * std):
+        if np.all((np.abs(gn) <= STEP_TOL * std) | (np.abs(gn) <= XTOL)):
             return _Pass(z, it, True)
         for _ in range(MAX_REJECTIONS):
             step = np.clip(z + np.linalg.solve(H + mu * D, -g), lo, hi) - z

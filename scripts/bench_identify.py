@@ -12,7 +12,7 @@ preset; then ``optimal_slew`` of 0.785398 rad in 2.2 s (24 V, 10 A) on the ident
 re-simulated on the truth model (``ocp.verify.verify``): the residual tip amplitudes and their ratio. With
 ``--robust`` also the robust slew over the identified ``robust_band``.
 
-    python scripts/bench_identify.py [--repeat 3] [--robust] [--loop-only] [--json out.json]
+    python scripts/bench_identify.py [--repeat 3] [--robust] [--loop-only | --targets-only] [--json out.json]
 """
 
 from __future__ import annotations
@@ -118,6 +118,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--robust", action="store_true", help="also the robust slew over the identified band")
     ap.add_argument("--loop-only", action="store_true", help="only the identify-then-design loop")
+    ap.add_argument("--targets-only", action="store_true", help="only the targets, not the loop")
     ap.add_argument("--json")
     args = ap.parse_args()
     if args.loop_only:
@@ -137,7 +138,7 @@ def main() -> None:
     rows = [fit_report("theta+current", guess, data, truth_values, f1_true, args.repeat)[0]]
     current = Measurements.of(data.t, data.drive.values, ("current",), data["current"][:, None])
     rows.append(fit_report("current only", guess, current, truth_values, f1_true, args.repeat)[0])
-    report = {"targets": rows, "loop": loop(args.robust)}
+    report = {"targets": rows, "loop": None if args.targets_only else loop(args.robust)}
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(report, fh, indent=2)
