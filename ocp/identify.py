@@ -630,8 +630,8 @@ def _gauss_newton(problem: _Problem, z0: np.ndarray, max_iterations: int) -> _Pa
             if cost_new < cost:
                 break
             mu *= 4.0
-        else:
-            return _Pass(z, it, bool(np.all(np.abs(gn) <= XTOL)))
+        else:                   # no damped step decreases the cost above the XTOL floor
+            return _Pass(z, it, False)
         z, r, decrease, cost = z + step, r_new, (cost - cost_new) / cost, cost_new
         mu = max(mu / 3.0, 1e-9)
         if decrease < COST_TOL:
