@@ -64,18 +64,20 @@ exact-shortening simulation costs ~30 s in CasADi's virtual machine, 40x the sce
 REFINE_TOL = 1e-4
 """Refine the mesh while the re-simulated vibration energy at T is above this fraction of the rigid design's
 (an amplitude of 1 % of the rigid residual), and above 4 x what the collocation promised."""
-DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "kink": 1e-6, "copper": 0.0, "time": 1.0}
+DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "kink": 1e-7, "copper": 0.0, "time": 1.0}
 """Objective weights (see ocp.collocation): vibration energy at T over E_ref (the rigid design's peak
 vibration energy during the slew), slope int (du~/dtau)^2 dtau and kinks int (d^2u~/dtau^2)^2 dtau of
 u~ = u / u_scale (tau = t / T), copper losses.
 
 The kink penalty keeps the modes the model does not know to 1e-3 unexcited instead of cancelled by timing,
-which their truncation error undoes (em-cantilever 45 deg in 4 s, 24 V / 10 A, degree 5, K = 400; residual
-as % of the rigid design's on the scene / its high-fidelity scene): without it, 2 modes: 0.10 / 127 % (mode 2
-cancelled at the 2-mode model's frequency); slope weight 1e-3 instead: 0.10 / 127 % (a slope penalty still
-lets the optimum carry content at the modes' frequencies); kink 1e-8: 0.02 / 3.1 %, 1e-6: 0.13 / 2.3 %
-(ZVD: 1.3 / 2.6 %), 1e-4: 3.2 / 7.2 % (mode 1 no longer cancelled); 3 modes, kink 1e-6: 1.4 / 1.5 %
-(without: 2.0 / 33 %). scripts/bench_presets_vs_baselines.py measures every preset."""
+which their truncation error undoes; too heavy, it stops the first mode's cancellation. Residual as % of the
+rigid design's on the scene / the high-fidelity scene (no kink penalty -> kink 1e-8, 1e-7, 1e-6, 1e-4):
+em-cantilever 45 deg in 4 s, 24 V / 10 A, K = 400, degree 5: 3 modes 2.0 / 33 % -> -, 0.90 / 0.86 %,
+1.4 / 1.5 %, - (ZV 2.4 / 3.7 %); with 2 modes (mode 2 9 % off) 0.10 / 127 % -> 0.02 / 3.1 %, -, 0.13 / 2.3 %,
+3.2 / 7.2 % (ZVD 1.3 / 2.6 %); a slope weight of 1e-3 instead leaves 0.10 / 127 % (a slope penalty still lets
+the optimum carry content at the modes' frequencies). em-Ke0.2 in 2.2 s: 0.02 / 0.72 % -> -, 0.11 / 0.48 %,
+0.86 / 1.06 %; jsv-3m 30 deg in 2 s: -> 0.28 / 1.0 %, 0.41 / 1.1 %, 2.4 / 3.2 %.
+scripts/bench_presets_vs_baselines.py measures every preset against the baselines."""
 
 
 @dataclass(eq=False)
