@@ -24,8 +24,10 @@ objective)] and the stage control w_k = [s~_k or u~_k, collocation states of eve
 constraints per stage in order: the gap z_{k+1} - F(z_k, w_k) = 0 (x_{k+1} enters with coefficient +1),
 then the collocation equations and the path rows of stage k; last, the terminal rows of stage K.
 Rest at theta = 0 at t = 0 (input starting from 0 with a zero previous increment: a voltage jump at 0 would
-excite the electrical pole the mesh does not resolve) and hub at rest at theta_T at T (theta_dot = 0, current 0,
-input 0 for the linear hold) are bounds on z_0 and z_K.
+excite the electrical pole the mesh does not resolve) and the hub at rest at theta_T at T (theta_dot = 0,
+current 0, input 0 for the linear hold) are bounds on z_0 and z_K; where the hub comes to rest is also a
+terminal equality on the input's exact integral (``Transcription._rest_row``, carried as a stage state), so the
+re-simulated hub rests at theta_T whatever the transcription's error.
 
 Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T; every other
 sample counts its whole mechanical energy at T (the hub's motion included) in place of the vibration energy.
@@ -66,7 +68,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from model.dynamics import Model, structure_key
+from model.dynamics import PARAM_NAMES, Model, structure_key
 from model.errors import InputError, SolverFailed
 from model.simulate import DriveSignal
 
@@ -225,7 +227,8 @@ class Transcription:
         o, S, nx, d = self.opts, self.S, self.nx, self.d
         self.i_u = S * nx                              # the input-memory entry of z
         self.i_du = S * nx + 1                         # the previous increment (kink penalty)
-        nz = S * nx + 2
+        self.i_int = S * nx + 2                        # the integral of the input so far (the rest angle)
+        nz = S * nx + 3
         self.i_T = nz if o.free_time else None
         nz += 1 if o.free_time else 0
         self.i_eta = nz if (o.worst_case and S > 1) else None
@@ -279,6 +282,8 @@ class Transcription:
                 path += [u_pts[j] for j in range(d)]   # the input at the collocation points (knots: bounds)
         gap.append(zn[self.i_u] - u_next)
         gap.append(zn[self.i_du] - du)
+        gap.append(zn[self.i_int] - z[self.i_int] - h * (u_knot + u_next) / 2 if o.hold == "linear"
+                   else zn[self.i_int] - z[self.i_int] - h * w[0])       # exact: the input is linear / constant
         if o.free_time:
             gap.append(zn[self.i_T] - z[self.i_T])
         if self.i_eta is not None:
@@ -295,11 +300,13 @@ class Transcription:
             xK = xs * z[s * nx:(s + 1) * nx]
             measure = "vibration_energy" if s == 0 else "energy"
             E.append(m.output(xK, ca.SX(np.zeros(m.nu)), ps[s])[m.output_index(measure)] / Eref)
+        # a rigid arm has no flexible momentum: its rest angle is theta(T) already (the row would duplicate it)
+        self.n_rest = 0 if self.models[0].n_modes == 0 else 1
+        gK = ca.vertcat(*[self._rest_row(z, T_eff, theta_T, ps[0], xs, us)][:self.n_rest])
         if self.i_eta is not None:
-            gK = ca.vertcat(*[z[self.i_eta] - e for e in E])   # eta - E_s >= 0
+            gK = ca.vertcat(gK, *[z[self.i_eta] - e for e in E])   # eta - E_s >= 0
             LK = wv * z[self.i_eta]
         else:
-            gK = ca.SX.zeros(0, 1)
             LK = wv * sum(E) / S
         # the last kink: to the zero input after T (linear: u_K = 0 is a bound; zoh: the jump from u_{K-1} to 0)
         du_after = 0.0 if o.hold == "linear" else -z[self.i_u]
@@ -313,8 +320,25 @@ class Transcription:
         K = self.K
         self.nlp, self.derivatives = stagewise_nlp(self.stage, self.terminal, K, compiled=o.compiled)
         rows = np.r_[np.ones(self.n_gap + self.n_coll, bool), np.zeros(self.n_path, bool)]
-        self.equality = np.r_[np.tile(rows, K), np.zeros(self.n_term, bool)].tolist()
+        self.equality = np.r_[np.tile(rows, K), np.ones(self.n_rest, bool),
+                              np.zeros(self.n_term - self.n_rest, bool)].tolist()
         self.n_var = K * (nz + self.nw) + nz
+
+    def _rest_row(self, z, T_eff, theta_T, p, xs, us):
+        """Where the hub comes to rest, minus theta_T, scaled (a terminal equality row of a flexible arm). The hub
+        angle is cyclic, so the rest angle is exact in the input alone (spec §9 property 2): theta_rest = k_t
+        int V dt / (R_a B + k_t k_e) for a voltage drive, int tau dt / B for a torque drive (with B = 0 the
+        rest-to-rest condition is int tau dt = 0). The integral of the piecewise-linear (or constant) input is exact
+        on the mesh. With theta(T) = theta_T and theta_dot(T) = 0 the row asks that no angular momentum is left in
+        the arm's vibration (M_theta_q q_dot = 0), which the vibration energy alone does not pin: on em-Ke0.2,
+        whose hub time constant is 56 s, a 1e-5 rad/s error of the hub rate at T coasts 5.6e-4 rad."""
+        P = dict(zip(PARAM_NAMES, ca.vertsplit(p)))
+        integral = T_eff * us * z[self.i_int]                  # int u dt [V s or N m s]
+        th = self.state_names.index("theta")
+        if self.voltage:
+            k_t, k_e = P["gear_ratio"] * P["efficiency"] * P["K_m"], P["gear_ratio"] * P["K_b"]
+            return (k_t * integral / (P["R_a"] * P["B"] + k_t * k_e) - theta_T) / xs[th]
+        return (integral - theta_T * P["B"]) / (us * T_eff)
 
     def _unpack(self, P):
         S, npar, nx = self.S, self.np, self.nx
@@ -372,6 +396,7 @@ class Transcription:
         # initial rest at theta = 0
         lbx[:S * nx] = ubx[:S * nx] = 0.0
         lbx[self.i_u] = ubx[self.i_u] = 0.0   # the drive starts from 0 (linear: no jump at t = 0)
+        lbx[self.i_int] = ubx[self.i_int] = 0.0
         lbx[self.i_du] = ubx[self.i_du] = 0.0  # ... at rest (the first increment is a kink from zero slope)
         # terminal: hub at rest at theta_T, current 0, input 0 (linear hold)
         o = K * (nz + nw)
@@ -397,7 +422,7 @@ class Transcription:
         stage_lb = np.r_[np.zeros(self.n_gap + self.n_coll), -per]
         stage_ub = np.r_[np.zeros(self.n_gap + self.n_coll), per]
         lbg = np.r_[np.tile(stage_lb, K), np.zeros(self.n_term)]
-        ubg = np.r_[np.tile(stage_ub, K), np.full(self.n_term, inf)]
+        ubg = np.r_[np.tile(stage_ub, K), np.zeros(self.n_rest), np.full(self.n_term - self.n_rest, inf)]
         return lbx, ubx, lbg, ubg
 
     def pack_guess(self, x_knots, x_colloc, u_knots, T_guess=1.0, eta=1.0) -> np.ndarray:
@@ -419,6 +444,9 @@ class Transcription:
                 v[o + self.i_du] = u_knots[k - 1] - (u_knots[k - 2] if k > 1 else 0.0) if k > 0 else 0.0
                 if k < K:
                     v[o + nz] = u_knots[k]
+            if k > 0:
+                step = (u_knots[k - 1] + u_knots[k]) / 2 if self.opts.hold == "linear" else u_knots[k - 1]
+                v[o + self.i_int] = v[o - nz - nw + self.i_int] + self.h * step
             if self.opts.free_time:
                 v[o + self.i_T] = T_guess
             if self.i_eta is not None:

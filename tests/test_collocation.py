@@ -34,7 +34,7 @@ def test_collocation_tables_are_exact_for_polynomials(scheme, degree):
 def small_slew():
     """em-Ke0.2 with one mode, 45 deg in 2.2 s, current limit tightened to 7 A so that it binds."""
     scene = load_scene("em-Ke0.2").with_model(modes=1)
-    return scene, optimal_slew(scene, THETA_T, T, 24.0, 7.0, K=40, max_K=80)
+    return scene, optimal_slew(scene, THETA_T, T, 24.0, 7.0, K=40, max_K=160)
 
 
 def test_solved_slew_meets_terminal_conditions_and_limits_at_every_point(small_slew):
@@ -64,11 +64,16 @@ def test_exported_signal_is_the_transcribed_input(small_slew):
 
 
 def test_resimulated_slew_within_tolerances(small_slew):
-    """Re-simulated by CVODES: angle at T within 1e-3 rad, current peak within 1 % of the limit, residual
-    vibration below 20 % of the rigid design's on the same scene (one mode, K = 40: a coarse mesh)."""
+    """Re-simulated by CVODES: angle at T within 1e-3 rad, the hub comes to rest at theta_T within the verdict's
+    tolerance, current peak within 1 % of the limit, residual vibration below 20 % of the rigid design's on the
+    same scene (one mode, K = 40 refined to 160: 2.7 % measured). At K <= 80 the electrical pole (2 ms) is not
+    resolved by the 28-55 ms intervals: without the rest row that design left the hub coasting 0.87 rad past
+    theta_T (its re-simulated momentum at T), which only the rest-angle check sees."""
+    from ocp.verify import angle_tolerance
     scene, res = small_slew
     v = res.verification["same"]
     assert abs(v.metrics.angle_error_T) < 1e-3
+    assert abs(v.metrics.theta_rest - THETA_T) <= angle_tolerance(THETA_T, 1e-8, 1e-10)
     assert v.peak_current <= 7.0 * 1.01
     assert res.residual_fraction("same") < 0.2
     assert res.mismatch["max_abs"]["theta"] < 1e-3
