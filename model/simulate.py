@@ -56,11 +56,12 @@ VALIDITY_ADVICE = {
            "the mode expansion (no level of this model is valid there): slow the input down (a longer slew or a "
            "smaller angle) or stiffen the arm or its root",
 }
-BREAKDOWN_SLOPE_SQ = {"LIN0": 1.0, "LIN": 1.0, "NL4": 1.0, "NLX": 0.99}
-"""v_s^2 [-] at which a run has left its model far behind (the slope past 90 deg; NLX, whose curvature term is
-singular at 1, at 84 deg): a run stops there by default (``stop_when_diverged``), as it does when the tip
-deflection grows longer than the arm. A linear model driven past its divergence speed (no geometric stiffening)
-grows exponentially there and the integrator would follow it for minutes."""
+BREAKDOWN_SLOPE_SQ = {"LIN0": 1.0, "LIN": 1.0, "NL4": 1.0, "NLX": 1.0}
+"""v_s^2 [-] at which a run has left its model far behind (the slope past 90 deg, which the series and linear
+levels allow; NLX's curvature term is a barrier at 1, so there only the tip test can stop it): a run stops there by
+default (``stop_when_diverged``), as it does when the tip deflection grows longer than the arm. A linear model
+driven past its divergence speed (no geometric stiffening) grows exponentially there and the integrator would
+follow it for minutes."""
 VALIDITY_CHECKS = 50
 """Number of validity checks over the horizon with ``stop_when_invalid`` (the integrator restarts at each)."""
 
@@ -387,7 +388,7 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
 
 def _guarded_ode(model: Model, slope_sq_limit: float) -> tuple[ca.Function, ca.Function]:
     """``model.ode`` with its state frozen (xdot = 0) once the slope v_s^2 reaches slope_sq_limit at a quadrature
-    node or an end of the arm, or |tip deflection| the arm length: past the breakdown the integrator steps over a
+    node, or |tip deflection| the arm length: past the breakdown the integrator steps over a
     constant and the run ends at once (``simulate``); and ``measure(x) -> (max v_s^2, |v(l)| / l)``, the same test's
     quantities. It uses the modal coordinates only (v_s = Phi' q, v(l) = l phi(1) q: a few dozen instructions), so
     the guarded ode costs what the ode costs and compiles as fast."""
@@ -401,7 +402,7 @@ def _guard(ode: ca.Function, state_names: tuple, modes, length: float,
     tab = quadrature_tables(modes)
     x, u, p = (ca.SX.sym(n, ode.size1_in(i)) for i, n in enumerate(("x", "u", "p")))
     q = ca.vertcat(*[x[state_names.index(f"q{k + 1}")] for k in range(modes.n)])
-    slope = ca.mtimes(ca.DM(np.r_[tab.dphi, tab.dphi_tip[None, :], tab.dphi_root[None, :]]), q)
+    slope = ca.mtimes(ca.DM(tab.dphi), q)          # at the nodes, like the max_slope_sq output
     slope_sq, tip = ca.mmax(slope * slope), ca.fabs(ca.dot(ca.DM(tab.phi_tip), q))
     broken = ca.logic_or(slope_sq >= slope_sq_limit, tip >= 1.0)
     guarded = ca.Function("ode", [x, u, p], [ca.if_else(broken, ca.SX.zeros(ode.size1_in(0)), ode(x, u, p))],

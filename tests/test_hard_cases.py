@@ -146,11 +146,11 @@ def evaluate(name: str, scene: Scene, ver: Verification, wall: float, method: st
 
 
 def slew(name: str, scene: Scene, theta_T: float, T: float, method: str, t_end: float | None = None,
-         **kw) -> tuple[HardCaseResult, Verification]:
+         stop_when_diverged: bool = True, **kw) -> tuple[HardCaseResult, Verification]:
     """Design the cycloidal slew, verify it over [0, t_end] (default 2T), evaluate the standard checks."""
     design = rigid_design(scene, make_profile("cycloidal", theta_T, T))
     start = time.perf_counter()
-    ver = verify(scene, design.signal, T, theta_T, t_end=t_end, method=method)
+    ver = verify(scene, design.signal, T, theta_T, t_end=t_end, method=method, stop_when_diverged=stop_when_diverged)
     wall = time.perf_counter() - start
     return evaluate(name, scene, ver, wall, method, theta_T, **kw), ver
 
@@ -164,11 +164,12 @@ def case_near_hinged_root(method="adams") -> HardCaseResult:
     """K_e = 1e-3 (a near hinge: P_1 = 0.234, first hub-locked period 15 s). A 45 deg slew in 20 s keeps the
     slopes small (the checked result). The default 45 deg in 4 s leaves the arm behind, swinging about its
     root: the result says so -- NL4 reports slopes far beyond its validity (|v_s| > 1, a tip deflection larger
-    than the arm: impossible), NLX slopes near 90 deg."""
+    than the arm: impossible; by default ``simulate`` stops there, here it integrates on to show it), NLX slopes
+    near 90 deg."""
     scene = load_scene("em-Ke0.2").replace("root.K_e", 1e-3)
     res, ver = slew("near-hinged root K_e = 1e-3", scene, THETA_45, 20.0, method)
     res.extra["P1"] = float(build_model(scene).modes.P[0])
-    fast4, _ = slew("near hinge, 45 deg in 4 s (NL4)", scene, THETA_45, 4.0, method)
+    fast4, _ = slew("near hinge, 45 deg in 4 s (NL4)", scene, THETA_45, 4.0, method, stop_when_diverged=False)
     fastx, _ = slew("near hinge, 45 deg in 4 s (NLX)", scene.with_model(shortening="exact"), THETA_45, 4.0, method)
     res.extra.update(fast_nl4_validity=fast4.validity, fast_nl4_peak_tip=fast4.extra["peak_tip_deflection"],
                      fast_nlx_validity=fastx.validity, fast_nlx_success=fastx.success,

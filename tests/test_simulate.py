@@ -349,8 +349,8 @@ def test_a_diverging_linear_arm_stops_within_seconds_with_the_partial_trajectory
     assert time.perf_counter() - start < 30.0
     assert not tr.success and "stopped at t =" in tr.message and "90 deg" in tr.message
     assert 5.0 < tr.t[-1] < 150.0 and tr.t.size == tr.x.shape[0] == tr.y.shape[0]
-    slope_sq = tr["max_slope_sq"]           # over the Gauss nodes; the stop also watches the arm's ends
-    assert slope_sq[-1] > 0.99 and np.all(slope_sq[:-2] < 1.0)      # stopped at the first output time past it
+    slope_sq = tr["max_slope_sq"]
+    assert slope_sq[-1] >= 1.0 and np.all(slope_sq[:-1] < 1.0)     # stopped at the first output time past it
     assert not tr.valid and tr.warnings
     stiff = simulate(ten_metre_scene("quartic", 1), signal, 150.0, t_out=np.linspace(0, 150.0, 301))
     assert stiff.success and stiff.t[-1] == 150.0
