@@ -54,9 +54,9 @@ def _entry(scene, hifi, signal, T, theta, vmax, imax, design_s):
             "wall_s": design_s + time.perf_counter() - start}
 
 
-def run_case(name: str, parts=("baselines", "optimal")) -> dict:
+def run_case(name: str, parts=("baselines", "optimal"), only_baselines=None) -> dict:
     """The designs of ``parts`` of one case: {design: {residual_same, residual_high_fidelity, within_limits,
-    wall_s, ...}}."""
+    wall_s, ...}}; the baselines named in ``only_baselines`` (default: every one ``baselines`` gives)."""
     c = CASES[name]
     scene, theta, T = load_scene(c["preset"]), math.radians(c["angle_deg"]), c["T"]
     hifi = high_fidelity(scene)
@@ -66,6 +66,8 @@ def run_case(name: str, parts=("baselines", "optimal")) -> dict:
         base = baselines(scene, theta, T, c["vmax"], c["imax"])
         base_s = (time.perf_counter() - start) / len(base)
         for key, b in base.items():
+            if only_baselines and key not in only_baselines:
+                continue
             designs[key] = {**_entry(scene, hifi, b.signal, T, theta, c["vmax"], c["imax"], base_s), **b.tuning}
             print(f"  {name}: {key} done", flush=True)
     if "optimal" in parts:
@@ -137,6 +139,8 @@ def main() -> int:
     ap.add_argument("--parts", nargs="*", default=["baselines", "optimal"], choices=["baselines", "optimal"],
                     help="designs to compute; the others are kept from the JSON file (the baselines do not depend "
                          "on the optimiser's settings)")
+    ap.add_argument("--baselines", nargs="*", default=None,
+                    help="verify only these baselines (default: all that ocp.slew.baselines designs)")
     args = ap.parse_args()
     names = args.only or list(CASES)
     for n in names:
@@ -149,7 +153,7 @@ def main() -> int:
     header = {"date": str(date.today()), "python": platform.python_version(), "casadi": casadi.__version__,
               "machine": platform.machine(), "weights": DEFAULT_WEIGHTS, "degrees": list(DEGREES), "max_K": MAX_K}
     for name in names:
-        designs = run_case(name, args.parts)
+        designs = run_case(name, args.parts, args.baselines)
         rows = stored()
         row = judge(name, {**rows.get(name, {}).get("designs", {}), **designs})
         row["finished_utc"] = datetime.now(timezone.utc).isoformat(timespec="seconds")

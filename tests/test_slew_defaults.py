@@ -65,3 +65,27 @@ def test_slope_penalty_is_unchanged():
 def test_default_weights_penalise_kinks():
     """The default objective regularises the input by its kinks (ocp.slew.DEFAULT_WEIGHTS documents why)."""
     assert DEFAULT_WEIGHTS["kink"] > 0 and DEFAULT_WEIGHTS["vib"] == 1.0
+
+
+@pytest.mark.slow
+def test_kink_penalty_leaves_the_modes_the_model_misplaces_unexcited():
+    """The mechanism on a truncation error large enough to see in one cheap simulation: optimised on em-cantilever
+    with 2 modes (its mode 2 at 52.6 Hz), re-simulated on the 3-mode preset (mode 2 at 48.2 Hz). Without the kink
+    penalty the optimum cancels mode 2 by timing at the wrong frequency and leaves more than ZVD does; with the
+    default weights it leaves less than ZVD (which is smooth and never relies on mode 2). Same request, mesh and
+    solver on both sides (the assertion message gives the three residuals). Passes with kink 1e-6 and 1e-7.
+    ~3 min on 2 loaded cores: two degree-5, K = 400 solves."""
+    truth = load_scene("em-cantilever")
+    scene = truth.with_model(modes=2)
+    theta_T, T = math.pi / 4, 4.0
+    from ocp.slew import baselines, optimal_slew
+    from ocp.verify import verify
+
+    def residual(signal):
+        return verify(truth, signal, T, theta_T).metrics.residual_amplitude
+
+    kw = dict(refine=False, verify_result=False)
+    r_default = residual(optimal_slew(scene, theta_T, T, 24.0, 10.0, **kw).signal)
+    r_no_kink = residual(optimal_slew(scene, theta_T, T, 24.0, 10.0, weights={"kink": 0.0}, **kw).signal)
+    r_zvd = residual(baselines(scene, theta_T, T, 24.0, 10.0)["zvd"].signal)
+    assert r_default < r_zvd < r_no_kink, (r_default, r_zvd, r_no_kink)
