@@ -16,9 +16,22 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+from numpy.polynomial import legendre
 
-from .modes import QuadratureTables
+from .modes import QuadratureTables, gauss_legendre, integration_matrix
 from .scene import Scene
+
+NLX_PANEL_NODES = 10
+"""Gauss nodes per panel of NLX's composite rule (``nlx_tables``)."""
+NLX_PANELS_FROM = 40
+"""Gauss order n_g from which NLX integrates on round(n_g / 8) panels of NLX_PANEL_NODES nodes instead of one
+n_g-point rule (N >= 6 modes). The dense n_g x n_g cumulative-shortening matrix and its AD dominate NLX's cost
+(the rule's C acts on f and on every mode's f'(v_s) φ_i'); on panels it is block lower-triangular with dense
+p x p blocks, so the ode of 6 modes has 27k instead of 46k instructions. Against a converged 80-point rule, at
+random states with max v_s^2 = 0.003 / 0.1 / 0.8, 5 x 10 panels are as exact as the 41-point rule or better
+(relative ode error 8e-13 / 3e-10 / 8e-7 vs 1e-13 / 9e-11 / 2e-5, em-Ke0.2; 5e-14 / 5e-11 / 2e-5 vs
+8e-16 / 5e-11 / 1.5e-4, lab-link): the 1/(1 - v_s^2) of large slopes is resolved better by panels.
+tests/test_nlx_fast.py holds both to these figures."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +85,32 @@ def _curvature_sq(vs, vss, level: str):
     if level == "NL4":
         return vss * vss * (1 + vs * vs)
     return vss * vss / (1 - vs * vs)
+
+
+def nlx_tables(tab: QuadratureTables) -> QuadratureTables:
+    """The tables NLX integrates on: ``tab`` itself below NLX_PANELS_FROM nodes, else the composite Gauss rule of
+    round(n_g / 8) equal panels of NLX_PANEL_NODES nodes (see NLX_PANELS_FROM), its C block lower-triangular
+    (full panel weights below the diagonal blocks, each panel's own integration matrix on them)."""
+    n_g = tab.zeta.size
+    if n_g < NLX_PANELS_FROM:
+        return tab
+    panels, p = round(n_g / 8), NLX_PANEL_NODES
+    z1, w1 = gauss_legendre(p)
+    zeta = (np.arange(panels)[:, None] + z1[None, :]).ravel() / panels
+    C = np.kron(np.tril(np.ones((panels, panels)), -1), np.tile(w1, (p, 1)) / panels)
+    C += np.kron(np.eye(panels), integration_matrix(z1) / panels)
+    resample = _interpolation_matrix(tab.zeta, zeta)
+    return QuadratureTables(zeta=zeta, w=np.tile(w1, panels) / panels, phi=resample @ tab.phi,
+                            dphi=resample @ tab.dphi, ddphi=resample @ tab.ddphi, C=C, phi_tip=tab.phi_tip,
+                            dphi_tip=tab.dphi_tip, dphi_root=tab.dphi_root, ddphi_root=tab.ddphi_root)
+
+
+def _interpolation_matrix(nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(len(points), len(nodes)) values at ``points`` of the polynomial interpolant on ``nodes`` (in [0, 1]), by
+    Legendre polynomials (stable): the mode shapes are entire functions, resampled to round-off (tests)."""
+    n = nodes.size
+    return np.linalg.solve(legendre.legvander(2 * nodes - 1, n - 1).T,
+                           legendre.legvander(2 * points - 1, n - 1).T).T
 
 
 def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Energies:
@@ -137,8 +176,12 @@ def max_slope_sq(tab: QuadratureTables, q) -> ca.SX:
     return ca.mmax(vs * vs)
 
 
-def quadrature_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Mechanics:
-    """Mechanics of level "LIN", "NL4" or "NLX" from the quadrature energies and Kane's form (_inertia_terms)."""
+def quadrature_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H,
+                         panels: bool = True) -> Mechanics:
+    """Mechanics of level "LIN", "NL4" or "NLX" from the quadrature energies and Kane's form (_inertia_terms);
+    NLX on ``nlx_tables(tab)`` (``panels=False``: on ``tab`` itself, the single-rule form it replaces)."""
+    if level == "NLX" and panels:
+        tab = nlx_tables(tab)
     en = energies(scene, tab, level, q, qd, thd, EI, I_H)
     M, h = _inertia_terms(en, q, qd, thd, ca.vertcat(thd, qd))
     return Mechanics(T=en.T, U=en.U, M=M, h=h, grad_U=ca.gradient(en.U, q), tip_deflection=en.tip_deflection,
