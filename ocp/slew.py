@@ -680,7 +680,10 @@ def shaper_tuning(scene: Scene) -> tuple[float, float]:
     .drive_modes``: a voltage drive's motor short-circuited through R_a damps and lowers the free-hub mode), the
     tuning a practitioner measures on the arm."""
     modes = drive_modes(build_model(scene))
-    return float(modes.natural_frequency_hz[0]), float(modes.damping_ratio[0])
+    zeta = float(modes.damping_ratio[0])
+    # an undamped mode's eigenvalues give zeta ~ +-1e-16 (jsv-*: -1.4e-16), which make_shaper refused, and the
+    # shaped baselines silently went missing
+    return float(modes.natural_frequency_hz[0]), 0.0 if abs(zeta) < 1e-12 else zeta
 
 
 def baselines(scene: Scene, theta_T: float, T: float, vmax=None, imax=None, ei_vtol: float = 0.05,
