@@ -45,7 +45,7 @@ Tasks (each verified by simulation on the case's own scene over [0, t_end], the 
 * ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s], final
   number of intervals K, the solver that produced the result ("fatrop", or "ipopt" also when fatrop fell back to
   it) and the result's note (why fatrop fell back, mesh refinements, ...; empty when nothing was to say); a study
-  of OPTIMAL_COMPILE_MIN_CASES cases or more compiles the NLP's stage derivatives.
+  of OPTIMAL_COMPILE_MIN_CASES cases or more of one model structure compiles the NLP's stage derivatives.
 
 When every task is one of BATCH_TASKS (its signal is designed before it is simulated) and the method is adaptive,
 the cases of one model structure are simulated in batches of up to ``model.batch.BATCH_SIZE`` (per task one
@@ -102,9 +102,10 @@ TASK_METRICS = ("residual_amplitude", "residual_frequency_hz", "current_peak_hz"
                 "angle_error", "final_angle_error", "within_limits", "wall_time_s", "peak_torque", "verified")
 OPTIMAL_METRICS = ("status", "iterations", "solve_time_s", "K", "solver", "note")
 OPTIMAL_COMPILE_MIN_CASES = 20
-"""From this many cases on, the optimal task compiles the NLP's stage derivatives (``optimal_slew(compiled=True)``,
-once per model structure, cached on disk) unless the study's [optimal] table says otherwise: 15-40 s of compiling
-(2 modes) against ~1 s saved a solve. (Not COMPILE_MIN_CASES below: that one is for simulations.)"""
+"""From this many cases of one model structure on, the optimal task compiles the NLP's stage derivatives
+(``optimal_slew(compiled=True)``, once per model structure, cached on disk) unless the study's [optimal] table says
+otherwise: 15-40 s of compiling (2 modes) against ~1 s saved a solve, so only cases sharing the library count.
+(Not COMPILE_MIN_CASES below: that one is for simulations.)"""
 SIMULATE_DEFAULTS = {"rtol": 1e-6, "atol": 1e-8, "method": "adams", "compiled": "auto", "output_dt": 2e-3,
                      "design_dt": 1e-3}
 COMPILE_MIN_CASES = 40
@@ -467,11 +468,23 @@ def _design_signal(study: Study, scene: Scene, task: str):
     return rigid_design(scene, _design_profile(study, scene, task), dt=study.simulate["design_dt"]).signal
 
 
-def optimal_compile_mode(study: Study) -> bool | str:
-    """``optimal_slew``'s ``compiled`` for the study's optimal task (its [optimal] table may override it): True
-    from OPTIMAL_COMPILE_MIN_CASES cases on when a C compiler exists, else "auto" (a cached library only)."""
+def optimal_compile_mode(study: Study, scene: Scene) -> bool | str:
+    """``optimal_slew``'s ``compiled`` for the optimal task on a case's ``scene`` (the study's [optimal] table may
+    override it): True when a C compiler exists and at least OPTIMAL_COMPILE_MIN_CASES of the study's cases share
+    the scene's model structure (``model.dynamics.structure_key``), else "auto" (a cached library only)."""
     from model.compiled import compiler
-    return True if study.n_cases >= OPTIMAL_COMPILE_MIN_CASES and compiler() is not None else "auto"
+    from model.dynamics import structure_key
+    if study.n_cases < OPTIMAL_COMPILE_MIN_CASES or compiler() is None:
+        return "auto"
+    key, shared = structure_key(scene), 0
+    for case in study.cases():
+        try:
+            shared += structure_key(case_scene(study, case)) == key
+        except FlexarmError:     # an invalid case shares nothing
+            continue
+        if shared >= OPTIMAL_COMPILE_MIN_CASES:
+            return True
+    return "auto"
 
 
 def run_task(study: Study, scene: Scene, task: str, compiled: bool) -> dict:
@@ -480,7 +493,7 @@ def run_task(study: Study, scene: Scene, task: str, compiled: bool) -> dict:
     out = {}
     if task == "optimal":
         from ocp.slew import optimal_slew   # imported when used: it loads the transcription machinery
-        kw = {"compiled": optimal_compile_mode(study), **study.optimal}
+        kw = {"compiled": optimal_compile_mode(study, scene), **study.optimal}
         res = optimal_slew(scene, study.theta_T, study.T, study.vmax, study.imax, **kw)
         signal = res.signal
         out.update(status=res.status, iterations=res.iterations, solve_time_s=res.total_solve_time_s, K=res.K,

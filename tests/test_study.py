@@ -292,21 +292,26 @@ def test_optimal_task_records_solver_status_and_verification(tmp_path):
 
 
 def test_optimal_task_compiles_from_its_own_case_threshold(tmp_path, monkeypatch):
-    """The optimal task's threshold (20 cases) is its own, not the simulations' (40): a 20-case study compiles
-    the NLP's stage derivatives when a C compiler exists, a 19-case one uses only a cached library."""
+    """The optimal task's threshold (20 cases of one model structure) is its own, not the simulations' (40): 20
+    cases of one structure (EI is a parameter of its Functions) compile the NLP's stage derivatives when a C
+    compiler exists; 19, or 20 of 20 structures (payload mass changes the mode shapes), use only a cached library."""
     assert st.OPTIMAL_COMPILE_MIN_CASES == 20 < st.COMPILE_MIN_CASES
 
-    def study_of(n):
-        values = ", ".join(str(60.0 + i) for i in range(n))
-        study = st.load_study(write(tmp_path, f'[sweep.params]\n"arm.EI" = [{values}]\n[tasks]\nrun = ["optimal"]\n'))
+    def study_of(n, field="arm.EI", start=60.0, step=1.0):
+        values = ", ".join(str(start + step * i) for i in range(n))
+        study = st.load_study(write(tmp_path, f'[sweep.params]\n"{field}" = [{values}]\n[tasks]\nrun = ["optimal"]\n'))
         assert study.n_cases == n
         return study
 
+    def mode(study):
+        return st.optimal_compile_mode(study, st.case_scene(study, study.cases()[0]))
+
     monkeypatch.setattr("model.compiled.compiler", lambda: "cc")
-    assert st.optimal_compile_mode(study_of(20)) is True
-    assert st.optimal_compile_mode(study_of(19)) == "auto"
+    assert mode(study_of(20)) is True
+    assert mode(study_of(19)) == "auto"
+    assert mode(study_of(20, "payload.mass", 0.0, 0.01)) == "auto"
     monkeypatch.setattr("model.compiled.compiler", lambda: None)
-    assert st.optimal_compile_mode(study_of(20)) == "auto"
+    assert mode(study_of(20)) == "auto"
 
 
 # 1-mode optimal slews at K = 40 without their verification: each case is 1-3 s of building, solving, simulating
