@@ -43,6 +43,21 @@ def _with_jacobian(fn: ca.Function, flags: tuple[str, ...], folder: str) -> ca.F
     return _compiled((fn, fn.jacobian()), flags, folder)[0]
 
 
+def compiled_alone(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
+    """``fn`` alone as compiled machine code, its derivatives by finite differences (CasADi's ``enable_fd``):
+    compiling is ~20x cheaper than with the Jacobian (6-mode NLX ode: 5.6 s against 105 s), and an integrator's
+    Newton iteration needs no exact Jacobian. Cached as ``compiled``."""
+    library = library_path((fn,), tuple(flags))
+    if not library.exists():
+        _build((fn,), tuple(flags), library)
+    return _load_fd(fn.name(), str(library))
+
+
+@functools.lru_cache(maxsize=128)
+def _load_fd(name: str, library: str) -> ca.Function:
+    return ca.external(name, library, {"enable_fd": True})
+
+
 def compiled_functions(fns: tuple[ca.Function, ...], flags: tuple[str, ...] = ("-O1",)) -> tuple[ca.Function, ...]:
     """The Functions ``fns`` (distinct names) compiled into one cached library, as external Functions in order."""
     return _compiled(tuple(fns), tuple(flags), str(cache_dir()))

@@ -31,7 +31,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compiled import compiled as compile_function
+from .compiled import compiled as compile_function, compiled_alone, compiler
 from .dynamics import Model, build_model
 from .errors import InputError, SceneError, SimulationFailed
 from .scene import Scene
@@ -62,6 +62,10 @@ levels allow; NLX's curvature term is a barrier at 1, so there only the tip test
 default (``stop_when_diverged``), as it does when the tip deflection grows longer than the arm. A linear model
 driven past its divergence speed (no geometric stiffening) grows exponentially there and the integrator would
 follow it for minutes."""
+AUTO_COMPILE_INSTRUCTIONS = 20000
+"""``compiled="auto"`` compiles a right-hand side above this size (the 6-mode exact-shortening check of a 3-mode
+scene: 27k instructions, 5.6 s to compile alone, then 1.1-1.8 s a verification against 6-7 s in the VM); below
+it the virtual machine is as fast as a compile would pay back in one run."""
 VALIDITY_CHECKS = 50
 """Number of validity checks over the horizon with ``stop_when_invalid`` (the integrator restarts at each)."""
 
@@ -291,14 +295,16 @@ def _fixed_steps(grid: tuple[float, ...], step: float) -> int:
 
 def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *, t_out=None,
              x0=None, p=None, rtol: float = 1e-8, atol: float = 1e-10, method: str = "cvodes",
-             max_step: float = 0.0, compiled: bool = False, raise_on_failure: bool = False,
+             max_step: float = 0.0, compiled: bool | str = False, raise_on_failure: bool = False,
              stop_when_invalid: bool = False, stop_when_diverged: bool = True) -> Trajectory:
     """Integrate the scene's dynamics under ``signal`` from t = 0 to ``t_end`` [s].
 
     t_out: output times (default 1 ms grid); x0: initial state (default rest at theta = 0);
     p: parameter vector (default the scene's); method: one of METHODS; max_step: largest step [s] (0: none; the
     step of the fixed-step methods, required there); compiled: evaluate the right-hand side as compiled C code
-    (model.compiled; the first use per model structure compiles for seconds, then it is cached).
+    (model.compiled; the first use per model structure compiles, then it is cached): True with its compiled
+    Jacobian, "ode" alone (finite-difference Jacobian, ~20x cheaper to compile), "auto" as "ode" for a right-hand
+    side of more than AUTO_COMPILE_INSTRUCTIONS when a C compiler exists, else the virtual machine.
     Returns a Trajectory; on integrator failure ``success`` is False and the message says why (or
     SimulationFailed is raised with ``raise_on_failure``). The result's ``validity`` says whether the slopes
     stayed within the model level's validity (module docstring); with ``stop_when_invalid`` a run that leaves it
@@ -327,7 +333,9 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     level = model.scene.model.level
     guarded = stop_when_diverged and level in BREAKDOWN_SLOPE_SQ and "max_slope_sq" in model.output_names
     ode, measure = _guarded_ode(model, BREAKDOWN_SLOPE_SQ[level]) if guarded else (model.ode, None)
-    ode = compile_function(ode) if compiled else ode
+    if compiled == "auto":
+        compiled = "ode" if ode.n_instructions() > AUTO_COMPILE_INSTRUCTIONS and compiler() is not None else False
+    ode = compiled_alone(ode) if compiled == "ode" else (compile_function(ode) if compiled else ode)
     checked = stop_when_invalid and "max_slope_sq" in model.output_names and level in VALIDITY_LIMITS
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
     if checked:

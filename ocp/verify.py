@@ -328,9 +328,10 @@ def _peak(traj: Trajectory, signal: DriveSignal, name: str, t_end: float) -> flo
 def verify(scene: Scene, signal: DriveSignal, T: float, theta_T: float, t_end: float | None = None,
            **simulate_options) -> Verification:
     """Simulate ``signal`` on ``scene`` over [0, t_end] (default 2T) [s] and measure it against a slew of
-    ``theta_T`` [rad] in ``T`` [s]. ``simulate_options`` go to ``model.simulate.simulate`` (rtol, atol, ...)."""
+    ``theta_T`` [rad] in ``T`` [s]. ``simulate_options`` go to ``model.simulate.simulate`` (rtol, atol, ...;
+    ``compiled`` defaults to "auto": a large right-hand side, such as the high-fidelity scene's, is compiled)."""
     t_end = 2.0 * T if t_end is None else t_end
-    traj = simulate(scene, signal, t_end, **simulate_options)
+    traj = simulate(scene, signal, t_end, **{"compiled": "auto", **simulate_options})
     metrics = residual_metrics(traj, T, theta_T, scene, t_end)
     return Verification(scene, T, theta_T, metrics, _peak(traj, signal, "voltage", t_end),
                         _peak(traj, signal, "current", t_end), _peak(traj, signal, "torque", t_end), traj)
@@ -445,7 +446,8 @@ def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, ban
                 trajs = simulate_batch([build_model(scenes[k]) for k in chunk], [signal] * len(chunk), t_end,
                                        t_out=t_out, rtol=rtol, atol=atol)
             except SimulationFailed:
-                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol) for k in chunk]
+                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol, compiled="auto")
+                         for k in chunk]
             for k, traj in zip(chunk, trajs):
                 residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
     return BandCheck(tuple(band), values, residual, "high_fidelity" if high_fidelity_check else "same")

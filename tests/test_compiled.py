@@ -62,3 +62,19 @@ def test_the_cache_key_changes_with_the_casadi_version_and_the_compiler_flags(sm
     assert library_path(fns, ("-O2",)) != base
     monkeypatch.setattr(casadi, "__version__", casadi.__version__ + ".other")
     assert library_path(fns, ("-O1",)) != base
+
+
+def test_the_ode_compiled_alone_simulates_what_the_virtual_machine_does(small_model):
+    """``compiled="ode"``: the right-hand side alone in C, its Jacobian by finite differences (what the integrator's
+    Newton iteration needs). Same function to a few ulps; the same run to the integration tolerance (rtol 1e-8:
+    tip deflections agree to 1e-9 of their peak, observed ~1e-12)."""
+    from model.compiled import compiled_alone
+    fast = compiled_alone(small_model.ode)
+    x = np.random.default_rng(2).normal(size=small_model.nx)
+    np.testing.assert_allclose(np.array(fast(x, 0.3, small_model.p)), np.array(small_model.ode(x, 0.3, small_model.p)),
+                               rtol=1e-12, atol=1e-12)
+    signal = DriveSignal(np.array([0.0, 0.5, 1.0]), np.array([0.0, 2.0, 0.0]))
+    vm = simulate(small_model, signal, 2.0)
+    alone = simulate(small_model, signal, 2.0, compiled="ode")
+    peak = np.max(np.abs(vm["tip_deflection"]))
+    np.testing.assert_allclose(alone["tip_deflection"], vm["tip_deflection"], rtol=0, atol=1e-9 * peak)
