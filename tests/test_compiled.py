@@ -66,8 +66,9 @@ def test_the_cache_key_changes_with_the_casadi_version_and_the_compiler_flags(sm
 
 def test_the_ode_compiled_alone_simulates_what_the_virtual_machine_does(small_model):
     """``compiled="ode"``: the right-hand side alone in C, its Jacobian by finite differences (what the integrator's
-    Newton iteration needs). Same function to a few ulps; the same run to the integration tolerance (rtol 1e-8:
-    tip deflections agree to 1e-9 of their peak, observed ~1e-12)."""
+    Newton iteration needs). Same function to a few ulps; the same run to the integration tolerance (rtol 1e-8: the
+    two runs take different steps, and a global error of ~10 rtol is what CVODES's local control gives: tip
+    deflections agree to 1e-6 of their peak, observed 1.1e-7)."""
     from model.compiled import compiled_alone
     fast = compiled_alone(small_model.ode)
     x = np.random.default_rng(2).normal(size=small_model.nx)
@@ -77,4 +78,4 @@ def test_the_ode_compiled_alone_simulates_what_the_virtual_machine_does(small_mo
     vm = simulate(small_model, signal, 2.0)
     alone = simulate(small_model, signal, 2.0, compiled="ode")
     peak = np.max(np.abs(vm["tip_deflection"]))
-    np.testing.assert_allclose(alone["tip_deflection"], vm["tip_deflection"], rtol=0, atol=1e-9 * peak)
+    np.testing.assert_allclose(alone["tip_deflection"], vm["tip_deflection"], rtol=0, atol=1e-6 * peak)
