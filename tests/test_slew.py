@@ -81,8 +81,9 @@ def test_optimal_residual_below_rigid_and_zvd_two_modes(name, theta_T, T, beats_
 def test_optimal_slew_meets_the_issue_targets_on_the_hard_scenes(name, theta_T, T, vmax, imax):
     """The issue's targets with the defaults (Legendre, frequency-based K, verification refinement): re-simulated
     from the exported signal, at most 1 % of the rigid design's residual on the scene itself and 5 % on the
-    high-fidelity scene (modes + 3, exact shortening), within the limits. Measured margins (BENCHMARKS.md):
-    0.02-0.08 % and 0.1-4.1 %, so the 1 %/5 % bounds are the issue's, not loosened to the result."""
+    high-fidelity scene (modes + 3, exact shortening), within the limits. Measured (BENCHMARKS.md, 2026-12-18,
+    kink penalty 1e-7): 0.11 / 0.49 % (em-Ke0.2), 0.13 / 0.13 % (lab-link), 0.40 / 1.10 % (jsv-3m), so the 1 %/5 %
+    bounds are the issue's, not loosened to the result."""
     scene = load_scene(name)
     res = optimal_slew(scene, theta_T, T, vmax, imax)
     assert res.within_limits
