@@ -33,7 +33,7 @@ from .scene import Scene
 PARAM_NAMES = ("EI", "hub_inertia", "R_a", "L_a", "K_m", "K_b", "B", "gear_ratio", "efficiency", "damping")
 """Names of the parameter vector p, in order; units N m^2, kg m^2, ohm, H, N m/A, V s/rad, N m s/rad, -, -, -."""
 
-FORMS = ("auto", "modal", "quadrature")
+FORMS = ("auto", "modal", "quadrature", "single-rule")
 
 OUTPUT_UNITS = {"tip_deflection": "m", "tip_shortening": "m", "current": "A", "voltage": "V", "torque": "N m",
                 "energy": "J", "angular_momentum": "kg m^2/s", "vibration_energy": "J", "max_slope_sq": "-"}
@@ -104,6 +104,8 @@ def build_model(scene: Scene, form: str = "auto") -> Model:
 
     form: how the arm's mechanics are built (``FORMS``): "modal" (polynomial, LIN0/LIN/NL4 only), "quadrature"
     (the reference) or "auto" (the cheaper of the two for the structure). Both are the same equations to round-off.
+    "single-rule": the quadrature form with NLX on one Gauss rule instead of its panels (the form the panels
+    replaced, kept as their reference).
     """
     if form not in FORMS:
         raise SceneError("form", form, f"must be one of {FORMS}")
@@ -191,7 +193,8 @@ def _flexible_model(scene: Scene, p, P, form: str) -> Model:
     xd = ca.vertcat(thd, qd)
 
     # Mechanics: M(q) xdd + h(q, xd) = -dU/dx + Q; LIN0 keeps M(0) and the quadratic U of LIN.
-    mechanics = modal_mechanics if form == "modal" else quadrature_mechanics
+    mechanics = modal_mechanics if form == "modal" else functools.partial(quadrature_mechanics,
+                                                                          panels=form != "single-rule")
     en = mechanics(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"])
     M = en.M
     zeros_q = ca.SX.zeros(N)

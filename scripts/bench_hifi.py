@@ -13,8 +13,6 @@ first runs, the CPU seconds (the process's own: steadier than the wall on a shar
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import functools
 import json
 import math
 import platform
@@ -26,7 +24,6 @@ import casadi
 import numpy as np
 
 import model.dynamics as dynamics
-from model.lagrangian import quadrature_mechanics
 from model.scene import load_scene
 from model.simulate import simulate
 from ocp.inverse import rigid_design
@@ -38,14 +35,8 @@ CASES = {"em-Ke0.2": (math.pi / 4, 2.2), "em-cantilever": (math.pi / 4, 4.0), "l
 
 
 def hifi_model(scene, panels: bool) -> dynamics.Model:
-    """The high-fidelity Model with NLX on the panel rule (the default) or on the single rule (built uncached)."""
-    original = dynamics.quadrature_mechanics
-    dynamics.quadrature_mechanics = functools.partial(quadrature_mechanics, panels=panels)
-    try:
-        built = dynamics._build_structure.__wrapped__(dynamics.structure_key(scene), "quadrature")
-    finally:
-        dynamics.quadrature_mechanics = original
-    return dataclasses.replace(built, scene=scene, p=dynamics.parameter_vector(scene))
+    """The high-fidelity Model with NLX on the panel rule (the default) or on the single rule."""
+    return dynamics.build_model(scene, form="quadrature" if panels else "single-rule")
 
 
 def _timed(model, signal, T, theta, scene) -> tuple:

@@ -9,8 +9,6 @@ tip deflection (what a verification measures) is the same to 1e-10 m.
 """
 from __future__ import annotations
 
-import dataclasses
-import functools
 import math
 
 import casadi as ca
@@ -116,13 +114,7 @@ def test_panel_nlx_at_large_slopes_is_at_least_as_exact(name, slope_sq):
 
 def single_rule_model(scene) -> dynamics.Model:
     """The high-fidelity scene's Model with NLX on the single n_g-point rule (the form before the panels)."""
-    original = dynamics.quadrature_mechanics
-    dynamics.quadrature_mechanics = functools.partial(quadrature_mechanics, panels=False)
-    try:
-        built = dynamics._build_structure.__wrapped__(dynamics.structure_key(scene), "quadrature")
-    finally:
-        dynamics.quadrature_mechanics = original
-    return dataclasses.replace(built, scene=scene, p=dynamics.parameter_vector(scene))
+    return dynamics.build_model(scene, form="single-rule")
 
 
 def test_short_high_fidelity_run_tip_is_the_same():
