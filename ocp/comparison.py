@@ -25,8 +25,10 @@ from ocp.slew import BASELINES, SlewResult, baselines
 from ocp.verify import Insensitivity, Verification, high_fidelity, insensitivity, verify
 
 DESIGNS = BASELINES + ("optimal",)
-INSENSITIVITY_POINTS = 21
-"""Values of the uncertain field on the main job's insensitivity curve (a 2 % step of EI over 0.64..1.44)."""
+INSENSITIVITY_POINTS = 11
+"""Values of the uncertain field on the main job's insensitivity curve (an 8 % step of EI over 0.64..1.44, 4 % of the
+frequency: the curves' shape, not the widths to the percent; 21 points took 7 min of the default scene's main job
+on the loaded 2-core machine; ``--insensitivity-points`` takes more)."""
 log = logging.getLogger(__name__)
 
 

@@ -411,7 +411,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     note = []
     if K is None or degree is None:
         K_auto, degree_auto, resolved = default_mesh(scene, T, degree, scheme, modes=1 if band else 2, max_K=max_K)
-        if not resolved:
+        if not resolved and K is None:
             note.append(f"the first {1 if band else 2} coupled modes are not resolved by K <= {max_K} at degree "
                         f"{degree_auto} (1e-2 rad of phase)")
         K, degree = K if K is not None else K_auto, degree if degree is not None else degree_auto
