@@ -590,11 +590,10 @@ def call_with_time_cap(fn, cap: float, on_stop=None):
             try:
                 payload = pickle.dumps((True, fn()))
             except Exception as exc:  # noqa: BLE001 (raised again in the parent)
-                try:
-                    payload = pickle.dumps((False, exc))
-                    pickle.loads(payload)
-                except Exception:  # noqa: BLE001 (e.g. an __init__ taking other arguments than exc.args)
-                    payload = pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+                # a builtin exception travels as it is; any other as a RuntimeError naming it (its unpickling, e.g.
+                # an __init__ taking other arguments than exc.args, cannot be relied on)
+                builtin = type(exc).__module__ == "builtins"
+                payload = pickle.dumps((False, exc if builtin else RuntimeError(f"{type(exc).__name__}: {exc}")))
             with open(write_fd, "wb") as pipe:
                 pipe.write(payload)
             code = 0
