@@ -60,6 +60,12 @@ def _number(text: str, part: str, field: str) -> float:
     return value
 
 
+def relative_band(nominal: float, rel: float) -> tuple[float, float]:
+    """(lo, hi) of a relative band: nominal x (1 -+ rel), or 0..rel (absolute, SI units) where the nominal is 0.
+    The callers check rel (``parse_robust``: 0 < rel < 1; ``ocp.slew.robust_band``: rel > 0)."""
+    return (0.0, float(rel)) if nominal == 0 else (nominal * (1 - rel), nominal * (1 + rel))
+
+
 def _band(scene: Scene, field: str, spec: str, part: str) -> tuple[float, float]:
     """Absolute (lo, hi) of one item; raises ValueError with the reason."""
     nominal = float(getattr(getattr(scene, field.split(".")[0]), field.split(".")[1]))
@@ -75,13 +81,11 @@ def _band(scene: Scene, field: str, spec: str, part: str) -> tuple[float, float]
             raise ValueError(f"{field}: the factor range LO:HI needs 0 < LO < HI, got {lo:g}:{hi:g}")
         return nominal * lo, nominal * hi
     rel = _number(spec, part, field)
-    if nominal == 0:
-        if not rel > 0:
-            raise ValueError(f"{field} is 0 at nominal, so {rel:g} is an absolute upper end [SI units]: need > 0")
-        return 0.0, rel
-    if not 0 < rel < 1:
+    if nominal == 0 and not rel > 0:
+        raise ValueError(f"{field} is 0 at nominal, so {rel:g} is an absolute upper end [SI units]: need > 0")
+    if nominal != 0 and not 0 < rel < 1:
         raise ValueError(f"{field}: the relative band REL needs 0 < REL < 1, got {rel:g}")
-    return nominal * (1 - rel), nominal * (1 + rel)
+    return relative_band(nominal, rel)
 
 
 def parse_robust(text: str, scene: Scene) -> dict[str, tuple[float, float]]:

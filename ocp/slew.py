@@ -36,6 +36,7 @@ from model.simulate import DriveSignal, simulate
 from ocp.collocation import CollocationSolution, Options, intervals_for, transcribe
 from ocp.inverse import peak_values, rigid_design
 from ocp.profiles import make_profile
+from ocp.robust import relative_band
 from ocp.shaping import make_shaper, shaped_profile
 from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify, verify_band
 
@@ -327,7 +328,7 @@ def robust_band(scene: Scene, robust: dict | None) -> dict[str, tuple[float, flo
         if isinstance(spec, (tuple, list)) and len(spec) == 2:
             lo, hi = float(spec[0]), float(spec[1])
         elif isinstance(spec, (int, float)) and not isinstance(spec, bool) and 0 < spec:
-            lo, hi = (nominal * (1 - spec), nominal * (1 + spec)) if nominal else (0.0, float(spec))
+            lo, hi = relative_band(nominal, spec)
         else:
             raise InputError(f"robust {name} = {spec!r}: must be a fraction > 0 or a range (lo, hi)")
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
