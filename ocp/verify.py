@@ -99,7 +99,8 @@ class ResidualMetrics:
     angle_error_T, final_angle_error [rad]: theta - theta_T at T and at 2T (the window end);
     current_residual_frequency_hz: FFT peak of the armature current over [T, 2T] (trend removed);
     theta_rest [rad]: the rest angle the hub will reach (spec §9 property 2), evaluated at the window end,
-    and theta_rest_spread [rad]: its max - min over [T, 2T] (0 for an exact integration).
+    and theta_rest_spread [rad]: its max - min over [T, 2T] (0 for an exact integration); hub_swing [rad]: max - min of
+    theta over the window, theta_mean [rad]: its mean there (the hub's residual motion, used by the verdict).
     """
 
     residual_amplitude: float
@@ -111,6 +112,8 @@ class ResidualMetrics:
     current_residual_frequency_hz: float | None
     theta_rest: float | None
     theta_rest_spread: float | None
+    hub_swing: float
+    theta_mean: float
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -167,6 +170,8 @@ def residual_metrics(traj: Trajectory, T: float, theta_T: float, scene: Scene | 
         current_residual_frequency_hz=current_f,
         theta_rest=None if rest is None else float(np.interp(t_end, t, rest)),
         theta_rest_spread=None if rest is None else float(np.ptp(rest[window])),
+        hub_swing=float(np.ptp(theta[window])),
+        theta_mean=float(np.mean(theta[window])),
     )
 
 
@@ -212,9 +217,9 @@ class Verdict:
     """Whether a verified design did what its request said (every part computed here, for every design).
 
     angle_tolerance [rad] (``angle_tolerance``); angle_error_T [rad]: theta(T) - theta_T, which must lie within the
-    tolerance plus the hub's own residual swing over [T, 2T] (hub_swing [rad], max - min: the ringing moves the hub
-    too, and the residual amplitude judges that); rest_angle_error [rad]: where the hub comes to rest minus theta_T
-    (spec §9 property 2), within the tolerance; for a torque drive without friction the mean angle over [T, 2T],
+    tolerance plus the hub's own residual swing over the residual window (hub_swing [rad], max - min: the ringing
+    moves the hub too, and the residual amplitude judges that); rest_angle_error [rad]: where the hub comes to rest minus theta_T
+    (spec §9 property 2), within the tolerance; for a torque drive without friction the mean angle over the window,
     within the tolerance plus half the swing, and the drift H(T) T / J over one slew time within the tolerance; limits: the LimitVerdict;
     simulated: the integration reached the end inside its model's validity; solver_status: the optimiser's
     status (None for a design without one), accepted only as "Solve_Succeeded". ``ok`` and ``failures`` (one
@@ -279,10 +284,7 @@ class Verification:
         """The verdict of this verification against its request (see Verdict), with the drive limits vmax, imax."""
         traj, m, T, th = self.trajectory, self.metrics, self.T, self.theta_T
         tol = angle_tolerance(th, traj.stats.get("rtol", 1e-8), traj.stats.get("atol", 1e-10))
-        t = traj.t
-        window = (t >= T * (1 - 1e-9)) & (t <= min(2 * T, t[-1]) * (1 + 1e-9))
-        theta = traj["theta"]
-        swing = float(np.ptp(theta[window]))
+        swing = m.hub_swing
         failures = []
         if not traj.success:
             failures.append(f"the simulation failed: {traj.message}")
@@ -293,8 +295,9 @@ class Verification:
                             f"+ the hub's residual swing {swing:.2g} rad)")
         rest, rest_tol = m.theta_rest, tol
         if rest is None and self.scene.drive.kind == "torque":      # no friction: the hub swings about its mean
-            rest, rest_tol = float(np.mean(theta[window])), tol + swing / 2
-            drift = float(traj["angular_momentum"][np.searchsorted(t, T * (1 - 1e-9))]) * T / self.scene.inertia_total
+            rest, rest_tol = m.theta_mean, tol + swing / 2
+            H_T = float(traj["angular_momentum"][np.searchsorted(traj.t, T * (1 - 1e-9))])
+            drift = H_T * T / self.scene.inertia_total
             if not abs(drift) <= tol:
                 failures.append(f"the hub drifts {drift:.3g} rad per slew time after T (tolerance {tol:.2g} rad)")
         rest_error = None if rest is None else rest - th
