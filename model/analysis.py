@@ -28,6 +28,15 @@ def coupled_frequencies(model: Model, p=None) -> np.ndarray:
     return np.sqrt(np.clip(w2, 0.0, None))
 
 
+def first_frequency_hz(scene: Scene, mode: int = 0) -> float | None:
+    """The coupled (free-hub) natural frequency [Hz] of mode ``mode`` (0: the first) of the scene's model, the
+    f1 of studies, meshes and identification; None for a rigid arm. (The shapers are tuned to the drive-connected
+    mode instead, ``drive_modes``: what rings after a slew with the motor in the loop.)"""
+    if scene.model.rigid:
+        return None
+    return float(coupled_frequencies(build_model(scene))[mode]) / (2 * math.pi)
+
+
 @dataclass(frozen=True, eq=False)
 class DriveModes:
     """Oscillatory modes of the arm at rest with its drive connected, each array shape (n,), by natural frequency.

@@ -123,7 +123,6 @@ def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_
     v = l * ca.mtimes(ca.DM(tab.phi), q)
     vd = l * ca.mtimes(ca.DM(tab.phi), qd)
     vs = ca.mtimes(ca.DM(tab.dphi), q)
-    vsd = ca.mtimes(ca.DM(tab.dphi), qd)
     vss = ca.mtimes(ca.DM(tab.ddphi), q) / l
     s = l * ca.DM(tab.zeta)
     w = ca.DM(tab.w)

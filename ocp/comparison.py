@@ -1,6 +1,6 @@
 """The main job's comparison: the rigid and shaped baselines and the optimal slew, each verified the same way.
 
-``compare_slews(scene, theta_T, T, vmax, imax, result)`` verifies every baseline of ``ocp.slew.baselines`` on the
+``compare_slews(scene, theta_T, T, vmax, imax, result)`` verifies every baseline of ``ocp.baselines.baselines`` on the
 scene and on its high-fidelity version (``ocp.verify.high_fidelity``) and takes the optimal slew's own
 verification from ``result`` (an ``ocp.slew.SlewResult``); ``Comparison.summary()`` is the ``summary.json`` of
 ``flexarm slew`` (one entry per design name: ``residual_amplitude`` [m], ``angle_error`` [rad], ``peak_voltage``
@@ -21,7 +21,8 @@ import numpy as np
 from model.scene import Scene
 from model.simulate import DriveSignal, write_summary
 from ocp.report import design_figures, plot_comparison, plot_insensitivity
-from ocp.slew import BASELINES, SlewResult, baselines
+from ocp.baselines import BASELINES, baselines
+from ocp.slew import SlewResult
 from ocp.verify import Insensitivity, Verification, high_fidelity, insensitivity, verify
 
 DESIGNS = BASELINES + ("optimal",)

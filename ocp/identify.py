@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from model.analysis import coupled_frequencies
+from model.analysis import coupled_frequencies, first_frequency_hz
 from model.dynamics import build_model
 from model.errors import InputError, SceneError
 from model.scene import Scene
@@ -437,10 +437,6 @@ def vibration_window(data: Measurements, column: str, scene: Scene, f_guess: flo
     return data.t, data[column] - slew
 
 
-def _first_frequency(scene: Scene, k: int = 0) -> float:
-    return float(coupled_frequencies(build_model(scene))[k] / (2 * math.pi))
-
-
 def _spectral_start(problem: _Problem, z0: np.ndarray) -> tuple[np.ndarray, list[str]]:
     """z0 with EI (and root.K_e, when both are fitted) moved to match the data's spectral peaks.
 
@@ -453,14 +449,14 @@ def _spectral_start(problem: _Problem, z0: np.ndarray) -> tuple[np.ndarray, list
     data, z = problem.data, z0.copy()
     column = next((c for c in ("tip_deflection", "current", "theta_dot", "theta") if c in data.columns))
     scene0 = problem.scene_at(z0)
-    f1_0 = _first_frequency(scene0)
+    f1_0 = first_frequency_hz(scene0)
     sim = Measurements(data.t, data.drive, (column,), problem.predicted(z0)[:, [data.columns.index(column)]])
     peaks = {}
     for label, src in (("data", data), ("model", sim)):
         t, y = vibration_window(src, column, scene0, f1_0, problem.rtol)
         peaks[label] = (band_peak(t, y, f1_0), None)
         if "root.K_e" in names and scene0.model.modes >= 2:
-            peaks[label] = (peaks[label][0], band_peak(t, y, _first_frequency(scene0, 1), SECOND_MODE_BAND))
+            peaks[label] = (peaks[label][0], band_peak(t, y, first_frequency_hz(scene0, 1), SECOND_MODE_BAND))
     (f1_d, f2_d), (f1_m, f2_m) = peaks["data"], peaks["model"]
     if not (f1_d and f1_m):
         return z0, [f"spectral start: no first-mode peak in {column} near {f1_0:.4g} Hz, kept the scene's values"]
@@ -471,7 +467,7 @@ def _spectral_start(problem: _Problem, z0: np.ndarray) -> tuple[np.ndarray, list
         target = _mode_ratio(scene0) * (f2_d / f1_d) / (f2_m / f1_m)
         K_e = _solve_ratio(scene0, target, fk.lo, fk.hi)
         z[k] = fk.z(K_e)
-        scale_f1 = _first_frequency(scene0) / _first_frequency(scene0.replace("root.K_e", K_e))
+        scale_f1 = first_frequency_hz(scene0) / first_frequency_hz(scene0.replace("root.K_e", K_e))
         notes.append(f"K_e start from f2/f1 = {f2_d / f1_d:.5g} in the {column} data ({f2_m / f1_m:.5g} in the "
                      f"initial model): K_e = {K_e:.5g}")
     else:
@@ -549,7 +545,7 @@ def identify(scene: Scene, data: Measurements, fields: tuple[FitField, ...] | st
     except _SimulationFailed as exc:
         raise SceneError(fields[0].name, fields[0].initial, f"the fitted model could not be simulated: {exc}") \
             from None
-    f1_fit = None if fit_scene.model.rigid else _first_frequency(problem.scene_at(z))
+    f1_fit = None if fit_scene.model.rigid else first_frequency_hz(problem.scene_at(z))
     lag = 0 if f1_fit is None else int(math.ceil(HAC_PERIODS / (f1_fit * float(np.median(np.diff(data.t))))))
     std_z, corr, null = _covariance(J, r, len(data.columns), lag)
     if not np.any(null):        # the truncation error is one known direction: C = C_stat + delta delta^T
@@ -704,13 +700,13 @@ def _f1_with_std(scene: Scene, fields, values, std, corr, null) -> tuple[float |
     of the frequency over each field); None for a rigid scene, std None when a field is in a null direction."""
     if scene.model.rigid:
         return None, None
-    f1 = _first_frequency(scene)
+    f1 = first_frequency_hz(scene)
     if np.any(null):
         return f1, None
     grad = np.zeros(len(fields))
     for k, f in enumerate(fields):
         h = FD_STEP * f.scale
         v = values[k] + h if values[k] + h <= f.hi else values[k] - h
-        grad[k] = (_first_frequency(scene.replace(f.name, float(v))) - f1) / (v - values[k])
+        grad[k] = (first_frequency_hz(scene.replace(f.name, float(v))) - f1) / (v - values[k])
     cov = np.outer(std, std) * corr
     return f1, float(math.sqrt(max(grad @ cov @ grad, 0.0)))

@@ -289,10 +289,24 @@ def shortest_feasible_time(scene: Scene, profile, theta_T: float | None = None, 
     return float(scipy.optimize.brentq(g, grid[k - 1], grid[k], xtol=1e-13 * grid[k]))
 
 
-def _round_up(x: float, digits: int = 4) -> float:
+def round_up(x: float, digits: int = 4) -> float:
     """x rounded *up* to ``digits`` significant digits (so the printed time is feasible)."""
     scale = 10.0 ** (digits - 1 - math.floor(math.log10(abs(x))))
     return math.ceil(x * scale - 1e-9) / scale
+
+
+def resolve_limits(scene: Scene, vmax: float | None, imax: float | None) -> tuple[float | None, float | None]:
+    """(vmax, imax) of a request: the given limits, else the scene's own; InputError naming the limit when one is
+    not a positive number, or when imax is given for a drive without a motor circuit (vmax bounds its torque)."""
+    vmax = scene.limits.vmax if vmax is None else vmax
+    imax = scene.limits.imax if imax is None else imax
+    for name, value in (("vmax", vmax), ("imax", imax)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{name} = {value!r}: must be a positive limit")
+    if scene.drive.kind != "voltage" and imax is not None:
+        raise InputError(f"imax = {imax!r}: has no meaning for a {scene.drive.kind} drive (no motor circuit; "
+                         "vmax bounds the torque [N m])")
+    return vmax, imax
 
 
 def enforce_limits(scene: Scene, design: RigidDesign, vmax: float | None = None,
@@ -310,4 +324,4 @@ def enforce_limits(scene: Scene, design: RigidDesign, vmax: float | None = None,
     T_min = shortest_feasible_time(scene, p, vmax=vmax, imax=imax)
     raise InfeasibleSlew(f"{p.kind} slew of {math.degrees(p.theta_T):.4g} deg in {p.T:g} s "
                          f"needs {' and '.join(check.violations)}; the shortest feasible time for this profile is "
-                         f"{_round_up(T_min):g} s", T_min)
+                         f"{round_up(T_min):g} s", T_min)

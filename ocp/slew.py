@@ -14,8 +14,7 @@ false`` (algebraic current) and verifies on the scene's inductance model; "auto"
 L_a/R_a is below 2 % of the interval length T/K, i.e. when the pole is far faster than anything the mesh
 can represent (lab-link: 0.07 ms vs 6 ms; em-*: 2 ms vs 22 ms is kept).
 
-Also here: baselines (the rigid cycloid and the cycloid through the shapers of BASELINES, tuned to the
-drive-connected first mode, same total time), robust slews (one input, parameter samples across a band: mean or
+Also here: robust slews (one input, parameter samples across a band: mean or
 worst residual energy, then a dense check of the band), and minimum-time slews (robust too).
 """
 
@@ -34,10 +33,11 @@ from model.errors import FlexarmError, InfeasibleSlew, InputError, SolverFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, simulate
 from ocp.collocation import CollocationSolution, Options, intervals_for, transcribe
-from ocp.inverse import peak_values, rigid_design
+from ocp.baselines import shaper_tuning
+from ocp.inverse import resolve_limits, rigid_design, round_up
 from ocp.profiles import make_profile
 from ocp.robust import relative_band
-from ocp.shaping import make_shaper, shaped_profile
+from ocp.shaping import make_shaper
 from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify, verify_band
 
 log = logging.getLogger(__name__)
@@ -207,18 +207,6 @@ def _nanmax(*arrays) -> float | None:
     vals = np.concatenate([np.abs(np.ravel(a)) for a in arrays])
     vals = vals[np.isfinite(vals)]
     return float(vals.max()) if vals.size else None
-
-
-def _limits(scene: Scene, vmax, imax):
-    vmax = scene.limits.vmax if vmax is None else vmax
-    imax = scene.limits.imax if imax is None else imax
-    for name, value in (("vmax", vmax), ("imax", imax)):
-        if value is not None and not (math.isfinite(value) and value > 0):
-            raise InputError(f"{name} = {value!r}: must be a positive limit")
-    if scene.drive.kind != "voltage" and imax is not None:
-        raise InputError(f"imax = {imax!r}: has no meaning for a {scene.drive.kind} drive (no motor circuit; "
-                         "vmax bounds the torque [N m])")
-    return vmax, imax
 
 
 def optimisation_scene(scene: Scene, T: float, K: int, electrical: str = "auto") -> tuple[Scene, str]:
@@ -406,7 +394,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
         raise InputError(f"slew of {theta_T!r} rad in {T!r} s: need T > 0 and theta_T != 0")
     if scene.drive.kind == "angle":
         raise InputError("optimal slews need a voltage or torque drive")
-    vmax, imax = _limits(scene, vmax, imax)
+    vmax, imax = resolve_limits(scene, vmax, imax)
     weights = {**DEFAULT_WEIGHTS, **(weights or {})}
     band = robust_band(scene, robust)
     note = []
@@ -542,13 +530,8 @@ def _infeasible(scene, theta_T, T, vmax, imax, shortest) -> InfeasibleSlew:
                                 if vmax is not None else "", f"imax {imax:g} A" if imax is not None else "") if s)
     msg = (f"no slew of {math.degrees(theta_T):g} deg in {T:g} s on {scene.name} stays within {lim or 'the limits'}")
     if shortest is not None:
-        msg += f"; the shortest feasible time found is {_round_up(shortest):g} s"
+        msg += f"; the shortest feasible time found is {round_up(shortest):g} s"
     return InfeasibleSlew(msg, shortest)
-
-
-def _round_up(x: float, digits: int = 4) -> float:
-    scale = 10.0 ** (digits - 1 - math.floor(math.log10(abs(x))))
-    return math.ceil(x * scale - 1e-9) / scale
 
 
 # ---- minimum time ---------------------------------------------------------------------------------------
@@ -595,7 +578,7 @@ def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None
     with 93 um re-simulated but 1.7 mm on the high-fidelity scene). ``robust`` as in ``optimal_slew``: the samples
     share the input and T, and the worst one's vibration energy is driven to zero. ``compiled`` as in
     ``optimal_slew``. Verify the result (``ocp.verify.verify``, or ``verified_minimum_time``)."""
-    vmax, imax = _limits(scene, vmax, imax)
+    vmax, imax = resolve_limits(scene, vmax, imax)
     if vmax is None and imax is None:
         raise InputError("a minimum-time slew needs vmax or imax")
     if T_guess is None:
@@ -623,7 +606,7 @@ def verified_minimum_time(scene: Scene, theta_T: float, vmax=None, imax=None, *,
     slew time; ``minimum_time`` in its summary: T [s], the rigid-body bound under the same limits
     (``rigid_minimum_time``) and what a shaper user would do, the rigid bang-bang passed through the ZVD and
     EI shapers tuned to the drive-connected mode (the bound plus each shaper's duration [s])."""
-    vmax, imax = _limits(scene, vmax, imax)
+    vmax, imax = resolve_limits(scene, vmax, imax)
     band = robust_band(scene, robust)
     mt = minimum_time_slew(scene, theta_T, vmax, imax, robust=band, **options)
     sol = mt.solution
@@ -652,61 +635,3 @@ def _cycloidal_shortest(scene, theta_T, vmax, imax) -> float:
         J = scene.inertia_total
         return math.sqrt(J * 2 * math.pi * abs(theta_T) / vmax)
     return shortest_feasible_time(scene, "cycloidal", theta_T, vm, imax)
-
-
-# ---- baselines ------------------------------------------------------------------------------------------
-
-BASELINES = ("rigid", "zv", "zvd", "ei", "mzv", "ei2")
-"""The baseline designs: the rigid cycloid and the cycloid through the named input shapers (``ocp.shaping``)."""
-
-
-@dataclass(eq=False)
-class Baseline:
-    """A rigid (possibly shaped) design: name, profile, drive signal, the rigid model's peaks [V, A, N m] (what
-    the design asks for; the limit verdict is on its re-simulation, ``ocp.verify.Verification.limit_verdict``)
-    and, for a shaped design, its tuning {"shaper_frequency_hz": f [Hz], "shaper_damping": zeta [-]}."""
-
-    name: str
-    profile: object
-    signal: DriveSignal
-    peak_voltage: float | None
-    peak_current: float | None
-    peak_torque: float
-    tuning: dict
-
-
-def shaper_tuning(scene: Scene) -> tuple[float, float]:
-    """(f [Hz], zeta [-]): the undamped natural frequency and damping ratio of the mode the arm rings with after
-    a slew: the first oscillatory mode of the drive-connected linearisation at rest (``model.analysis
-    .drive_modes``: a voltage drive's motor short-circuited through R_a damps and lowers the free-hub mode), the
-    tuning a practitioner measures on the arm."""
-    modes = drive_modes(build_model(scene))
-    zeta = float(modes.damping_ratio[0])
-    # an undamped mode's eigenvalues give zeta ~ +-1e-16 (jsv-*: -1.4e-16), which make_shaper refused, and the
-    # shaped baselines silently went missing
-    return float(modes.natural_frequency_hz[0]), 0.0 if abs(zeta) < 1e-12 else zeta
-
-
-def baselines(scene: Scene, theta_T: float, T: float, vmax=None, imax=None, ei_vtol: float = 0.05,
-              dt: float = 1e-3) -> dict[str, Baseline]:
-    """Rigid cycloidal and the shaped cycloids of BASELINES (tuned by ``shaper_tuning``), all with total time T
-    [s]; a shaper longer than T, or one whose formulas do not reach the mode's damping (EI, EI2 up to zeta = 0.3),
-    gives no baseline. Designs are kept whatever their peaks (the verdict judges)."""
-    _limits(scene, vmax, imax)
-    base = make_profile("cycloidal", theta_T, T)
-    out = {"rigid": (base, {})}
-    if not scene.model.rigid:
-        f, zeta = shaper_tuning(scene)
-        tuning = {"shaper_frequency_hz": f, "shaper_damping": zeta}
-        for name in BASELINES[1:]:
-            options = {"V_tol": ei_vtol} if name.startswith("ei") else {}
-            try:
-                out[name] = (shaped_profile(base, make_shaper(name, f, zeta, **options)), tuning)
-            except InputError:
-                pass   # longer than the slew, or outside the shaper's damping range: no such baseline
-    result = {}
-    for name, (prof, tuning) in out.items():
-        peaks = peak_values(scene, prof)
-        result[name] = Baseline(name, prof, rigid_design(scene, prof, dt).signal, peaks.get("voltage"),
-                                peaks.get("current"), peaks["torque"], tuning)
-    return result

@@ -41,7 +41,7 @@ Tasks (each verified by simulation on the case's own scene over [0, t_end], the 
 
 * ``rigid``: the rigid inverse design of a cycloidal slew (``ocp.inverse.rigid_design``);
 * ``zv``, ``zvd``, ``ei``, ``mzv``, ``ei2``: the cycloid shaped (``ocp.shaping``) for the drive-connected first
-  mode (``ocp.slew.shaper_tuning``), same total time T;
+  mode (``ocp.baselines.shaper_tuning``), same total time T;
 * ``optimal``: ``ocp.slew.optimal_slew``, plus its solver status, iterations, total solve time [s], final
   number of intervals K, the solver that produced the result ("fatrop", or "ipopt" also when fatrop fell back to
   it) and the result's note (why fatrop fell back, mesh refinements, ...; empty when nothing was to say); a study
@@ -448,18 +448,9 @@ def _metrics(study: Study, scene: Scene, signal, traj, solver_status: str | None
 
 def _design_profile(study: Study, scene: Scene, task: str):
     """The cycloid of the study's slew, through the task's shaper (``ocp.shaping``) tuned as the main job's
-    baselines are (``ocp.slew.shaper_tuning``: the drive-connected first mode, damping included)."""
-    from ocp.profiles import make_profile
-    base = make_profile("cycloidal", study.theta_T, study.T)
-    if task == "rigid":
-        return base
-    from ocp import shaping
-    from ocp.slew import shaper_tuning
-    if scene.model.rigid:
-        raise FlexarmError(f"{task}: a rigid scene has no vibration mode to shape for")
-    f, zeta = shaper_tuning(scene)
-    options = {"V_tol": study.ei_vtol} if task.startswith("ei") else {}
-    return shaping.shaped_profile(base, shaping.make_shaper(task, f, zeta, **options))
+    baselines are (``ocp.baselines.shaper_tuning``: the drive-connected first mode, damping included)."""
+    from ocp.baselines import baseline_profile
+    return baseline_profile(scene, task, study.theta_T, study.T, study.ei_vtol)[0]
 
 
 def _design_signal(study: Study, scene: Scene, task: str):
@@ -506,15 +497,6 @@ def run_task(study: Study, scene: Scene, task: str, compiled: bool) -> dict:
     return out
 
 
-def first_frequency_hz(scene: Scene) -> float | None:
-    """The first coupled natural frequency [Hz] of the scene's model (None for a rigid arm)."""
-    if scene.model.rigid:
-        return None
-    from model.analysis import coupled_frequencies
-    from model.dynamics import build_model
-    return float(coupled_frequencies(build_model(scene))[0]) / (2 * math.pi)
-
-
 @dataclass
 class _CaseRun:
     """A case being run: its CSV row so far (strings), its scene and f1 [Hz] (scene None when it is invalid),
@@ -534,6 +516,7 @@ class _CaseRun:
         scene, f1, messages = None, None, []
         try:
             scene = case_scene(study, case)
+            from model.analysis import first_frequency_hz
             f1 = first_frequency_hz(scene)
             row["f1_hz"] = _fmt(f1)
         except Exception as exc:  # noqa: BLE001 (a bad case must never stop the study)

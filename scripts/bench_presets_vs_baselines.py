@@ -1,6 +1,6 @@
 """The optimal slew against the baselines on every preset's own manoeuvre and the hard case (issue 11's target).
 
-For each case: the rigid cycloid and the ZV / ZVD / EI shaped cycloids (``ocp.slew.baselines``, tuned to the
+For each case: the rigid cycloid and the ZV / ZVD / EI shaped cycloids (``ocp.baselines.baselines``, tuned to the
 drive-connected first mode) and the optimal design (``ocp.slew.optimal_slew`` with its defaults), each
 re-simulated on the scene and on its high-fidelity scene (``ocp.verify.high_fidelity``: 3 more modes, exact
 shortening). Per design: residual amplitude [m] on both scenes, as % of the rigid cycloid's, the limit verdict
@@ -27,7 +27,8 @@ from pathlib import Path
 import casadi
 
 from model.scene import load_scene
-from ocp.slew import BASELINES, DEFAULT_WEIGHTS, DEGREES, MAX_K, baselines, optimal_slew
+from ocp.baselines import BASELINES, baselines
+from ocp.slew import DEFAULT_WEIGHTS, DEGREES, MAX_K, optimal_slew
 from ocp.verify import high_fidelity, verify
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,7 +141,7 @@ def main() -> int:
                     help="designs to compute; the others are kept from the JSON file (the baselines do not depend "
                          "on the optimiser's settings)")
     ap.add_argument("--baselines", nargs="*", default=None,
-                    help="verify only these baselines (default: all that ocp.slew.baselines designs)")
+                    help="verify only these baselines (default: all that ocp.baselines.baselines designs)")
     args = ap.parse_args()
     names = args.only or list(CASES)
     for n in names:

@@ -1,7 +1,6 @@
 """The `flexarm slew` command: an impossible request fails with one line; a full run writes its folder."""
 
 import json
-import math
 
 import pytest
 

@@ -8,7 +8,6 @@ import pytest
 
 from model.errors import SolverFailed
 from model.scene import load_scene
-from model.simulate import simulate
 from ocp.collocation import collocation_tables
 from ocp.slew import optimal_slew
 

@@ -1,6 +1,5 @@
 """``--robust`` bands (ocp.robust.parse_robust): absolute (lo, hi) per dotted field, and every refusal naming it."""
 
-import math
 
 import pytest
 

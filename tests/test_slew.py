@@ -7,7 +7,8 @@ import pytest
 
 from model.errors import InfeasibleSlew
 from model.scene import load_scene
-from ocp.slew import baselines, optimal_slew, rigid_minimum_time
+from ocp.baselines import baselines
+from ocp.slew import optimal_slew, rigid_minimum_time
 from ocp.verify import verify, verify_band
 
 

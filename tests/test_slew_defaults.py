@@ -78,7 +78,8 @@ def test_kink_penalty_leaves_the_modes_the_model_misplaces_unexcited():
     truth = load_scene("em-cantilever")
     scene = truth.with_model(modes=2)
     theta_T, T = math.pi / 4, 4.0
-    from ocp.slew import baselines, optimal_slew
+    from ocp.baselines import baselines
+    from ocp.slew import optimal_slew
     from ocp.verify import verify
 
     def residual(signal):

@@ -11,7 +11,8 @@ from model.scene import load_scene
 from model.simulate import DriveSignal
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
-from ocp.slew import baselines, minimum_time_slew, optimal_slew
+from ocp.baselines import baselines
+from ocp.slew import minimum_time_slew, optimal_slew
 from ocp.verify import ANGLE_RTOL, LIMIT_RTOL, verify
 
 THETA, T = -math.pi / 4, 3.0      # a negative slew, the case that went the wrong way
