@@ -429,13 +429,12 @@ def _metrics(study: Study, scene: Scene, signal, traj, solver_status: str | None
     """TASK_METRICS (but wall_time_s) of a signal's verifying Trajectory, with its verdict (``ocp.verify``:
     within_limits on the re-simulated signals, verified) and, when it fails, ``verdict_failure`` (the reason);
     FlexarmError if the simulation failed."""
-    from ocp.verify import Verification, _peak, residual_metrics
+    from ocp.verify import measured
     if not traj.success:
         raise FlexarmError(f"simulation failed: {traj.message}")
-    m = residual_metrics(traj, study.T, study.theta_T, scene, study.t_end)
-    peaks = {name: _peak(traj, signal, name, study.t_end) for name in ("voltage", "current", "torque")}
-    verdict = Verification(scene, study.T, study.theta_T, m, peaks["voltage"], peaks["current"], peaks["torque"],
-                           traj).verdict(study.vmax, study.imax, solver_status)
+    v = measured(scene, signal, traj, study.T, study.theta_T, study.t_end)
+    m, verdict = v.metrics, v.verdict(study.vmax, study.imax, solver_status)
+    peaks = {"voltage": v.peak_voltage, "current": v.peak_current, "torque": v.peak_torque}
     out = {"residual_amplitude": m.residual_amplitude, "residual_frequency_hz": m.residual_frequency_hz,
            "current_peak_hz": m.current_residual_frequency_hz, "peak_current": peaks["current"],
            "peak_voltage": peaks["voltage"], "angle_error": m.angle_error_T,

@@ -335,9 +335,16 @@ def verify(scene: Scene, signal: DriveSignal, T: float, theta_T: float, t_end: f
     ``compiled`` defaults to "auto": a large right-hand side, such as the high-fidelity scene's, is compiled)."""
     t_end = 2.0 * T if t_end is None else t_end
     traj = simulate(scene, signal, t_end, **{"compiled": "auto", **simulate_options})
-    metrics = residual_metrics(traj, T, theta_T, scene, t_end)
-    return Verification(scene, T, theta_T, metrics, _peak(traj, signal, "voltage", t_end),
-                        _peak(traj, signal, "current", t_end), _peak(traj, signal, "torque", t_end), traj)
+    return measured(scene, signal, traj, T, theta_T, t_end)
+
+
+def measured(scene: Scene, signal: DriveSignal, traj: Trajectory, T: float, theta_T: float,
+             t_end: float) -> Verification:
+    """The Verification of a simulation ``traj`` of ``signal`` on ``scene`` over [0, t_end] [s] already run (a
+    study runs its own, batched): residual metrics against a slew of theta_T [rad] in T [s], the drive's peaks."""
+    return Verification(scene, T, theta_T, residual_metrics(traj, T, theta_T, scene, t_end),
+                        _peak(traj, signal, "voltage", t_end), _peak(traj, signal, "current", t_end),
+                        _peak(traj, signal, "torque", t_end), traj)
 
 
 def high_fidelity(scene: Scene, extra_modes: int = 3) -> Scene:
