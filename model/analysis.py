@@ -9,13 +9,14 @@ import numpy as np
 import scipy.linalg
 
 from .dynamics import Model, build_model
+from .modal import hub_locked_omega
 from .scene import Scene, scene_to_dict
 
 
 def hub_locked_frequencies(model: Model) -> np.ndarray:
     """omega_i = P_i^2 sqrt(EI / (rho l^4)) [rad/s] of the hub-locked, non-rotating arm, shape (N,)."""
     arm = model.scene.arm
-    return model.modes.P**2 * math.sqrt(arm.EI / (arm.rho * arm.length**4))
+    return hub_locked_omega(model.modes.P, arm.EI, arm.rho, arm.length)
 
 
 def coupled_frequencies(model: Model, p=None) -> np.ndarray:

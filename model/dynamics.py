@@ -24,8 +24,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from . import motor
 from .errors import SceneError
 from .lagrangian import quadrature_mechanics
+from .modal import hub_locked_omega, modal_damping
 from .modal_form import POLYNOMIAL_LEVELS, modal_mechanics, preferred_form
 from .modes import ModeSet, mode_set, quadrature_tables
 from .scene import Scene
@@ -129,15 +131,14 @@ def _build_structure(scene: Scene, form: str) -> Model:
 
 def _motor_force(scene: Scene, P: dict, thd, x_i, u_in):
     """Hub torque, current, voltage and the current's derivative (None without a current state) for the drive."""
-    kt = P["gear_ratio"] * P["efficiency"] * P["K_m"]
-    ke = P["gear_ratio"] * P["K_b"]
+    kt = motor.torque_constant(P["K_m"], P["gear_ratio"], P["efficiency"])
+    ke = motor.emf_constant(P["K_b"], P["gear_ratio"])
     kind = scene.drive.kind
     if kind == "torque":
         return u_in, ca.SX(math.nan), ca.SX(math.nan), None
     if scene.model.inductance:
-        di = (u_in - P["R_a"] * x_i - ke * thd) / P["L_a"]
-        return kt * x_i, x_i, u_in, di
-    i = (u_in - ke * thd) / P["R_a"]
+        return kt * x_i, x_i, u_in, motor.current_rate(u_in, x_i, thd, P["R_a"], P["L_a"], ke)
+    i = motor.resistive_current(u_in, thd, P["R_a"], ke)
     return kt * i, i, u_in, None
 
 
@@ -209,8 +210,8 @@ def _flexible_model(scene: Scene, p, P, form: str) -> Model:
         T, U = en.T, en.U
         b = -en.h - ca.vertcat(0, en.grad_U)
 
-    omega = ca.DM(modes.P**2) * ca.sqrt(P["EI"] / (arm.rho * arm.length**4))
-    Qq = -2 * P["damping"] * omega * arm.mass * arm.length**2 * qd
+    omega = hub_locked_omega(modes.P, P["EI"], arm.rho, arm.length)
+    Qq = -modal_damping(P["damping"], omega, arm.mass, arm.length) * qd
     H = ca.mtimes(M[0, :], xd)                         # angular momentum = dL/d(theta_dot)
     vib = U + 0.5 * ca.dot(qd, ca.mtimes(M[1:, 1:], qd))
 

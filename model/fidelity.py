@@ -39,9 +39,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
+from . import motor
 from .analysis import coupled_frequencies, hub_locked_frequencies
 from .dynamics import build_model
 from .errors import SceneError
+from .modal import modal_damping
 from .modes import quadrature_tables
 from .scene import DEFAULT_TOLERANCE, MAX_MODES, SHORTENING_KINDS, TOLERANCE_RANGE, Scene
 from .simulate import VALIDITY_LIMITS, DriveSignal, simulate
@@ -181,33 +183,36 @@ def _state_space(lin: _LinearArm, n: int, inductance: bool) -> tuple[np.ndarray,
     """(A, B, B_q, nv) of the n-mode linear model: state z = [q (n), v (nv)(, i)] with v = [theta_dot, q_dot]
     (q_dot for an angle drive, whose input is theta_ddot); theta is cyclic (it enters no equation), left out.
     B (nz, 1) takes the drive input, B_q (nz, n) generalised forces on the q rows [J]."""
-    scene, motor = lin.scene, lin.scene.motor
+    scene, mo = lin.scene, lin.scene.motor
     arm = scene.arm
-    c = 2 * scene.model.damping * lin.omega[:n] * arm.mass * arm.length**2      # modal damping (spec §6.6)
+    c = modal_damping(scene.model.damping, lin.omega[:n], arm.mass, arm.length)
     if scene.drive.kind == "angle":
         M, K, D = lin.M0[1:n + 1, 1:n + 1], lin.K0[1:n + 1, 1:n + 1], np.diag(c)
         G_u, G_i = -lin.M0[1:n + 1, :1], None
     else:
-        M, K, D = lin.M0[:n + 1, :n + 1].copy(), lin.K0[:n + 1, 1:n + 1], np.diag(np.r_[motor.B, c])
+        M, K, D = lin.M0[:n + 1, :n + 1].copy(), lin.K0[:n + 1, 1:n + 1], np.diag(np.r_[mo.B, c])
         if not scene.model.coupling:                # PRESCRIBED-HUB: theta follows the rigid hub
             M[0, 1:] = 0.0
         e0 = np.eye(n + 1)[:, :1]
-        k_t, k_e = motor.torque_constant, motor.emf_constant
+        k_t, k_e = mo.torque_constant, mo.emf_constant
         G_u, G_i = e0, None
         if scene.drive.kind == "voltage" and inductance:
             G_u, G_i = np.zeros_like(e0), k_t * e0
         elif scene.drive.kind == "voltage":
-            D[0, 0] += k_t * k_e / motor.R_a
-            G_u = e0 * k_t / motor.R_a
+            gain, emf_damping = motor.resistive_coefficients(mo.R_a, k_t, k_e)
+            D[0, 0] += emf_damping
+            G_u = e0 * gain
     nv = M.shape[0]
     Minv = np.linalg.inv(M)
     A = np.block([[np.zeros((n, n)), np.eye(nv)[nv - n:]], [-Minv @ K, -Minv @ D]])
     B = np.vstack([np.zeros((n, 1)), Minv @ G_u])
     B_q = np.vstack([np.zeros((n, n)), Minv[:, nv - n:]])
     if G_i is not None:
+        # the circuit's coefficients per unit V, i and theta_dot, from its one (linear) relation: exact
+        per_v, per_i, per_w = (motor.current_rate(*e, mo.R_a, mo.L_a, k_e) for e in np.eye(3))
         A = np.block([[A, np.vstack([np.zeros((n, 1)), Minv @ G_i])],
-                      [np.zeros((1, n)), -np.eye(1, nv) * k_e / motor.L_a, -np.eye(1) * motor.R_a / motor.L_a]])
-        B = np.vstack([B, np.full((1, 1), 1.0 / motor.L_a)])
+                      [np.zeros((1, n)), np.eye(1, nv) * per_w, np.eye(1) * per_i]])
+        B = np.vstack([B, np.full((1, 1), per_v)])
         B_q = np.vstack([B_q, np.zeros((1, n))])
     return A, B, B_q, nv
 

@@ -50,6 +50,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from . import motor
 from .errors import SceneError
 
 DRIVE_KINDS = ("angle", "torque", "voltage")
@@ -132,12 +133,12 @@ class Motor:
     @property
     def torque_constant(self) -> float:
         """Hub torque per ampere, n * efficiency * K_m [N m/A]."""
-        return self.gear_ratio * self.efficiency * self.K_m
+        return motor.torque_constant(self.K_m, self.gear_ratio, self.efficiency)
 
     @property
     def emf_constant(self) -> float:
         """Back-emf per hub rad/s, n * K_b [V s/rad]."""
-        return self.gear_ratio * self.K_b
+        return motor.emf_constant(self.K_b, self.gear_ratio)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 
+from model import motor
 from model.errors import InfeasibleSlew, InputError
 from model.scene import Scene
 from model.simulate import DRIVE_COLUMNS, DriveSignal
@@ -85,15 +86,15 @@ def rigid_signals(scene: Scene, profile, t) -> dict[str, np.ndarray]:
     current_rate [A/s] and voltage [V]; every array has the shape of ``t``.
     """
     th, thd, thdd, thddd = profile.evaluate(t)
-    J, motor = scene.inertia_total, scene.motor
+    J, m = scene.inertia_total, scene.motor
     out = {"theta": th, "theta_dot": thd, "theta_ddot": thdd, "theta_dddot": thddd,
-           "torque": J * thdd + motor.B * thd}
+           "torque": motor.rigid_torque(J, m.B, thd, thdd)}
     if scene.drive.kind == "voltage":
-        k_t = motor.torque_constant
+        k_t = m.torque_constant
         out["current"] = out["torque"] / k_t
-        out["current_rate"] = (J * thddd + motor.B * thdd) / k_t
-        L_a = motor.L_a if scene.model.inductance else 0.0
-        out["voltage"] = motor.R_a * out["current"] + L_a * out["current_rate"] + motor.emf_constant * thd
+        out["current_rate"] = motor.rigid_torque(J, m.B, thdd, thddd) / k_t
+        L_a = m.L_a if scene.model.inductance else 0.0
+        out["voltage"] = motor.voltage(out["current"], out["current_rate"], thd, m.R_a, L_a, m.emf_constant)
     return out
 
 

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.signal
 
+from model import motor
 from model.errors import InputError, SimulationFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, Trajectory, simulate
@@ -129,11 +130,11 @@ def rest_angle(traj: Trajectory, scene: Scene) -> np.ndarray | None:
     m, kind = scene.motor, scene.drive.kind
     H = traj["angular_momentum"]
     if kind == "voltage":
-        k_t, k_e = m.torque_constant, m.emf_constant
         L_a = m.L_a if scene.model.inductance else 0.0
-        return traj["theta"] + (H + k_t * L_a * traj["current"] / m.R_a) / (m.B + k_t * k_e / m.R_a)
+        return motor.rest_angle(traj["theta"], H, m.B, traj["current"], m.R_a, L_a, m.torque_constant,
+                                m.emf_constant)
     if kind == "torque" and m.B > 0:
-        return traj["theta"] + H / m.B
+        return motor.rest_angle(traj["theta"], H, m.B)
     return None
 
 
