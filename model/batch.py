@@ -8,7 +8,7 @@ signal, and integrates it with one CVODES (or IDAS) call per segment. The per-st
 3 us of CasADi and SUNDIALS overhead a step, which dominates a single small model) is then shared by B cases.
 
 Inputs are handled as in ``model.simulate``: linear-hold signals only; the integrator restarts at every case's
-breakpoints (the union over the batch), and inside a segment each case's samples (``_segment_samples``) feed a
+breakpoints (the union over the batch), and inside a segment each case's samples (``DriveSignal.segment``) feed a
 linear lookup in the right-hand side. The samples are data of the lookup Function (one lookup per distinct sample
 grid; cases with equal grids, such as rigid designs of one slew, share one), not integrator parameters: CasADi
 copies the parameter vector into its work memory at every right-hand-side evaluation, and B cases x 4,000
@@ -44,7 +44,8 @@ import numpy as np
 from .compiled import compiled as compile_function
 from .dynamics import Model
 from .errors import InputError, SimulationFailed
-from .simulate import DriveSignal, Trajectory, Validity, _first_line, _mapped, _segment_samples
+from .simulate import DriveSignal, Trajectory, failure_reason, map_outputs
+from .validity import Validity
 
 BATCH_METHODS = ("cvodes", "adams", "idas")
 """The adaptive methods of ``model.simulate.METHODS``, the ones a batch integrates."""
@@ -82,7 +83,8 @@ def simulate_batch(models: Sequence[Model], signals: Sequence[DriveSignal], t_en
     stats = {"wall_time_s": (time.perf_counter() - start) / len(models), "segments": len(bounds) - 1,
              "nsteps": n_steps, "method": method, "rtol": rtol, "atol": atol, "batch_size": len(models)}
     return [Trajectory(t, x, y, u, m.state_names, m.output_names, m.input_names, True, "ok", dict(stats),
-                       _validity(m, t, y)) for m, x, (u, y) in zip(models, states, outputs)]
+                       Validity.of_outputs(m.scene.model.level, t, y, m.output_names))
+            for m, x, (u, y) in zip(models, states, outputs)]
 
 
 def _integrate(ode, models, signals, bounds, t_out, method, rtol, atol) -> tuple[np.ndarray, np.ndarray, int]:
@@ -100,7 +102,7 @@ def _integrate(ode, models, signals, bounds, t_out, method, rtol, atol) -> tuple
             xf = np.array(F(x0=x)["xf"])
         except RuntimeError as exc:
             raise SimulationFailed(f"batch of {len(models)}: integrator failed in [{a:g}, {b:g}] s: "
-                                   f"{_first_line(exc)}") from None
+                                   f"{failure_reason(exc)}") from None
         if not np.all(np.isfinite(xf)):
             raise SimulationFailed(f"batch of {len(models)}: non-finite state in [{a:g}, {b:g}] s")
         n_steps += int(F.stats().get("nsteps", 0))
@@ -139,13 +141,13 @@ def _bounds(signals: Sequence[DriveSignal], t_end: float) -> np.ndarray:
 
 def _lookups(signals: Sequence[DriveSignal], t_end: float, t: ca.MX, nu: int) -> list[tuple]:
     """The B drives at time t as ``(lo, hi, U, cases)``: each case's signal cut at its own breakpoints into pieces
-    [lo, hi] [s] (``_segment_samples``, smooth inside), one linear lookup (its samples stored in the Function)
+    [lo, hi] [s] (``DriveSignal.segment``, smooth inside), one linear lookup (its samples stored in the Function)
     for every distinct piece grid, U (nu, len(cases)) the drives of the ``cases`` on it (built once a batch)."""
     groups: dict[bytes, tuple] = {}
     for k, s in enumerate(signals):
         own = _bounds([s], t_end)
         for lo, hi in zip(own[:-1], own[1:]):
-            tk, vk = _segment_samples(s, lo, hi)
+            tk, vk = s.segment(lo, hi)
             groups.setdefault(tk.tobytes(), (tk, []))[1].append((k, vk))
     lookups = []
     for tk, cases in groups.values():
@@ -179,10 +181,5 @@ def _outputs(model: Model, signal: DriveSignal, t: np.ndarray, x: np.ndarray, co
     Function compiled with ``compiled``."""
     u = signal(t)
     output = compile_function(model.output) if compiled else model.output
-    return u, np.array(_mapped(output, t.size)(x.T, u.T, model.p)).T
+    return u, map_outputs(output, x, u, model.p)
 
-
-def _validity(model: Model, t: np.ndarray, y: np.ndarray) -> Validity:
-    """The run's validity for its model level from the outputs y (n, ny), as ``model.simulate`` judges it."""
-    slope_sq = y[:, model.output_index("max_slope_sq")] if "max_slope_sq" in model.output_names else None
-    return Validity.of(model.scene.model.level, t, slope_sq)

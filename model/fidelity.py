@@ -46,7 +46,8 @@ from .errors import SceneError
 from .modal import modal_damping
 from .modes import quadrature_tables
 from .scene import DEFAULT_TOLERANCE, MAX_MODES, SHORTENING_KINDS, TOLERANCE_RANGE, Scene
-from .simulate import VALIDITY_LIMITS, DriveSignal, simulate
+from .simulate import DriveSignal, simulate
+from .validity import VALIDITY_LIMITS
 
 SHARE = {"modes": 0.5, "inductance": 0.25, "level": 0.25}
 """Parts of the tolerance given to each choice (they add up to 1)."""

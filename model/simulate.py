@@ -6,16 +6,11 @@ jump. The integrator is restarted at every jump (and at the end of the signal, w
 over a discontinuity. Between restarts a linear signal is evaluated inside the right-hand side by a lookup on
 its samples, so CVODES keeps its step size across the (small) kinks of a finely sampled smooth signal.
 
-Validity. A successful integration is not a meaningful result when the arm's slope v_s leaves the range its
-model level describes (spec §4): LIN and LIN0 drop the shortening and NL4 truncates it (and the curvature) to a
-quartic series, which is off by more than ~1 % once v_s^2 > 0.1 (|v_s| > 0.32, 18 deg); NLX is exact in the
-slope, but its curvature v_ss^2/(1 - v_s^2) is amplified more than 10x once v_s^2 > 0.9 (72 deg), where the
-assumed-modes result is an artefact (its 1/(1 - v_s^2) barrier keeps v_s^2 from ever reaching 1). Every
-Trajectory carries a :class:`Validity` (the level's limit, the largest v_s^2 reached and when, a message saying
-what to do); ``valid`` is False and ``warnings`` says why when the limit was exceeded. ``success`` stays about
-the integration. ``stop_when_invalid=True`` ends the run at the first check past the limit instead (50 checks
-over the horizon: the integrator restarts at each), for inputs that drive a model far outside its validity,
-where the stiffening arm makes the integrator crawl.
+Validity: every Trajectory carries a ``model.validity.Validity``, whether the arm's slope stayed where its
+model level is meaningful; ``success`` stays about the integration. ``stop_when_invalid=True`` ends the run
+at the first check past the level's limit instead (50 checks over the horizon: the integrator restarts at
+each), for inputs that drive a model far outside its validity, where the stiffening arm makes the
+integrator crawl.
 """
 
 from __future__ import annotations
@@ -35,6 +30,7 @@ from .compiled import compiled as compile_function, compiled_alone, compiler
 from .dynamics import Model, build_model
 from .errors import InputError, SceneError, SimulationFailed
 from .scene import Scene
+from .validity import VALIDITY_LIMITS, Validity
 
 DRIVE_COLUMNS = {"voltage": ("voltage",), "torque": ("torque",), "angle": ("theta", "theta_dot", "theta_ddot")}
 HOLDS = ("linear", "zoh")
@@ -44,18 +40,6 @@ and CasADi's fixed-step explicit Runge–Kutta 4 ("rk") and Radau collocation ("
 step is ``max_step`` (they ignore rtol and atol)."""
 FIXED_STEP = ("rk", "collocation")
 
-VALIDITY_LIMITS = {"LIN0": 0.1, "LIN": 0.1, "NL4": 0.1, "NLX": 0.9}
-"""Largest max over the arm of v_s^2 [-] at which each flexible level's result is meaningful (module docstring)."""
-_LINEAR_ADVICE = 'the linear model ignores the shortening, off by > ~1 % there: use shortening = "exact" (NLX)'
-VALIDITY_ADVICE = {
-    "LIN0": _LINEAR_ADVICE,
-    "LIN": _LINEAR_ADVICE,
-    "NL4": 'NL4\'s quartic series of the shortening and curvature is off by > ~1 % there: use shortening = "exact"'
-           ' (NLX)',
-    "NLX": "slopes near 90 deg: the curvature 1/(1 - v_s^2) is amplified > 10x and the result is an artefact of "
-           "the mode expansion (no level of this model is valid there): slow the input down (a longer slew or a "
-           "smaller angle) or stiffen the arm or its root",
-}
 BREAKDOWN_SLOPE_SQ = {"LIN0": 1.0, "LIN": 1.0, "NL4": 1.0, "NLX": 1.0}
 """v_s^2 [-] at which a run has left its model far behind (the slope past 90 deg, which the series and linear
 levels allow; NLX's curvature term is a barrier at 1, so there only the tip test can stop it): a run stops there by
@@ -116,6 +100,16 @@ class DriveSignal:
         jumps = self.t[1:][np.diff(self.t) == 0]
         return np.unique(np.r_[jumps, self.t[-1]])
 
+    def segment(self, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
+        """The samples of the piece [a, b] [s] between two breakpoints, for a linear lookup that is smooth inside:
+        times (k,) [s], a first, then the samples strictly inside (a, b), b last; values (k, nu) with the right
+        limit at a and the left limit at b (a jump at either end belongs to the neighbouring piece)."""
+        inner = (self.t > a) & (self.t < b)
+        tk = np.r_[a, self.t[inner], b]
+        at_b = np.flatnonzero(self.t == b)
+        left_b = self.values[at_b[0]] if at_b.size else self(b)[0]
+        return tk, np.vstack([self(a), self.values[inner], left_b])
+
     @classmethod
     def from_csv(cls, path: str | Path, drive_kind: str, hold: str = "linear") -> "DriveSignal":
         """Read a CSV with a header row: column ``t`` and the drive's columns (see DRIVE_COLUMNS)."""
@@ -151,56 +145,6 @@ def _write_csv(path, header, data) -> None:
         w = csv.writer(fh)
         w.writerow(header)
         w.writerows([[f"{v:.10g}" for v in row] for row in data])
-
-
-@dataclass(frozen=True)
-class Validity:
-    """Whether a run stayed where its model level is meaningful, judged by the arm's slope v_s [-].
-
-    level: RIGID, LIN0, LIN, NL4 or NLX; limit_slope_sq: the level's limit on v_s^2 (``VALIDITY_LIMITS``; None
-    for RIGID, which has no slope); max_slope_sq: the largest v_s^2 over the arm's quadrature nodes and the
-    output times; t_max [s]: when it was reached; t_exceeded [s]: the first output time past the limit (None if
-    never). ``valid`` is True when the limit was never exceeded; ``message`` says so in one line, with what to
-    do when it was.
-    """
-
-    level: str
-    limit_slope_sq: float | None
-    max_slope_sq: float
-    t_max: float | None
-    t_exceeded: float | None
-
-    @classmethod
-    def of(cls, level: str, t: np.ndarray, slope_sq: np.ndarray | None) -> "Validity":
-        """The validity of a run at ``level`` from v_s^2 (max over the arm, shape (n,)) at the times t [s] (n,);
-        ``slope_sq`` None (a rigid model) or empty gives a valid run with no slope."""
-        limit = VALIDITY_LIMITS.get(level)
-        if slope_sq is None or slope_sq.size == 0 or limit is None:
-            return cls(level, limit, 0.0, None, None)
-        k = int(np.nanargmax(slope_sq)) if np.any(np.isfinite(slope_sq)) else 0
-        over = np.flatnonzero(~(slope_sq <= limit))          # NaN counts as outside
-        return cls(level, limit, float(slope_sq[k]), float(t[k]), float(t[over[0]]) if over.size else None)
-
-    @property
-    def valid(self) -> bool:
-        return self.t_exceeded is None
-
-    @property
-    def message(self) -> str:
-        if self.limit_slope_sq is None:
-            return f"{self.level}: no slope to check"
-        s = math.sqrt(self.max_slope_sq) if self.max_slope_sq >= 0 else math.nan
-        slope = (f"max |v_s| = {s:.3g} ({math.degrees(math.asin(min(s, 1.0))):.3g} deg, v_s^2 = "
-                 f"{self.max_slope_sq:.3g}) at t = {self.t_max:.4g} s")
-        if self.valid:
-            return f"within {self.level} validity: {slope} (limit v_s^2 <= {self.limit_slope_sq:g})"
-        return (f"outside {self.level} validity: {slope}, past the limit v_s^2 <= {self.limit_slope_sq:g} from "
-                f"t = {self.t_exceeded:.4g} s; {VALIDITY_ADVICE[self.level]}")
-
-    def to_dict(self) -> dict:
-        return {"valid": self.valid, "level": self.level, "limit_slope_sq": self.limit_slope_sq,
-                "max_slope_sq": self.max_slope_sq, "t_max": self.t_max, "t_exceeded": self.t_exceeded,
-                "message": self.message}
 
 
 @dataclass(frozen=True)
@@ -352,13 +296,13 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
             args = dict(x0=x, p=p, u=u)
         else:
             grid = np.r_[a, inside, b]
-            seg = _segment_samples(signal, a, b)
+            seg = signal.segment(a, b)
             F = _integrator(ode, model.nu, tuple(grid), method, seg[0].size, rtol, atol, max_step)
             args = dict(x0=x, p=np.r_[p, seg[0], seg[1].T.ravel()])
         try:
             res = F(**args)
         except RuntimeError as exc:
-            success, message = False, f"integrator failed in [{a:g}, {b:g}] s: {_first_line(exc)}"
+            success, message = False, f"integrator failed in [{a:g}, {b:g}] s: {failure_reason(exc)}"
             break
         xf = np.array(res["xf"]).T
         n_steps += _fixed_steps(tuple(grid), max_step) if method in FIXED_STEP else int(F.stats().get("nsteps", 0))
@@ -375,7 +319,7 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     keep = np.isin(t_all, t_out)
     t_all, x_all = t_all[keep], x_all[keep]
     u_all = signal(t_all)
-    y_all = _outputs(model, x_all, u_all, p)
+    y_all = map_outputs(model.output, x_all, u_all, p)
     if guarded:
         broken, values = _breakdown(measure, x_all, BREAKDOWN_SLOPE_SQ[level])
         if broken.any():
@@ -384,11 +328,10 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
             reason = _breakdown_reason(values[k], BREAKDOWN_SLOPE_SQ[level], model.scene.arm.length)
             success, message = False, (f"stopped at t = {t_all[-1]:.4g} s: the arm left the {level} model by a "
                                        f"wide margin ({reason}); stop_when_diverged=False integrates on")
-    slope_sq = y_all[:, model.output_index("max_slope_sq")] if "max_slope_sq" in model.output_names else None
     stats = {"wall_time_s": time.perf_counter() - start, "segments": len(bounds) - 1, "nsteps": n_steps,
              "method": method, "rtol": rtol, "atol": atol}
     traj = Trajectory(t_all, x_all, y_all, u_all, model.state_names, model.output_names, model.input_names,
-                      success, message, stats, Validity.of(level, t_all, slope_sq))
+                      success, message, stats, Validity.of_outputs(level, t_all, y_all, model.output_names))
     if raise_on_failure and not success:
         raise SimulationFailed(message)
     return traj
@@ -433,9 +376,10 @@ def _breakdown_reason(values: np.ndarray, slope_sq_limit: float, length: float) 
     return f"tip deflection {values[1] * length:.4g} m, longer than the {length:g} m arm"
 
 
-def _outputs(model: Model, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """The model's outputs (n, ny) at states x (n, nx) and inputs u (n, nu)."""
-    return np.array(_mapped(model.output, x.shape[0])(x.T, u.T, p)).T
+def map_outputs(output: ca.Function, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """A model's ``output(x, u, p)`` (or a compiled copy of it) at states x (n, nx) and inputs u (n, nu) with the
+    parameters p (np,), in one mapped call (the mapped Function is cached per Function and n): shape (n, ny)."""
+    return np.array(_mapped(output, x.shape[0])(x.T, u.T, p)).T
 
 
 @functools.lru_cache(maxsize=64)
@@ -445,20 +389,12 @@ def _mapped(fn: ca.Function, n: int) -> ca.Function:
 
 def _slope_sq(model: Model, x: np.ndarray, u: np.ndarray, p: np.ndarray) -> np.ndarray:
     """max over the arm of v_s^2 (n,) at states x (n, nx) and inputs u (n, nu)."""
-    return _outputs(model, x, u, p)[:, model.output_index("max_slope_sq")]
+    return map_outputs(model.output, x, u, p)[:, model.output_index("max_slope_sq")]
 
 
-def _segment_samples(signal: DriveSignal, a: float, b: float) -> tuple[np.ndarray, np.ndarray]:
-    """The signal's samples strictly inside (a, b) plus its values at a (right limit) and b (left limit)."""
-    inner = (signal.t > a) & (signal.t < b)
-    tk = np.r_[a, signal.t[inner], b]
-    at_b = np.flatnonzero(signal.t == b)
-    left_b = signal.values[at_b[0]] if at_b.size else signal(b)[0]
-    vk = np.vstack([signal(a), signal.values[inner], left_b])
-    return tk, vk
-
-
-def _first_line(exc: Exception) -> str:
+def failure_reason(exc: Exception) -> str:
+    """Why a CasADi integrator call failed, from its RuntimeError: the last non-empty line of the message (SUNDIALS
+    puts the reason there), at most 300 characters."""
     lines = [ln for ln in str(exc).splitlines() if ln.strip()]
     return lines[-1][:300] if lines else type(exc).__name__
 

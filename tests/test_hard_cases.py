@@ -9,7 +9,7 @@ it on the flexible model (``model.simulate``) and checks, where it applies:
   integral of V i dt = integral of (R_a i^2 + B theta_dot^2) dt + 1/2 L_a i^2 + E;
 * the final rest angle identity of spec §9 (voltage drives: theta_rest = theta_T exactly for the inverse-dynamics
   voltage, whatever the flexibility), or H = 0 after the slew for a torque drive with B = 0 (§9 property 3);
-* the model's validity, as ``simulate`` reports it (``Trajectory.validity``, ``model.simulate.VALIDITY_LIMITS``):
+* the model's validity, as ``simulate`` reports it (``Trajectory.validity``, ``model.validity.VALIDITY_LIMITS``):
   "within <level> validity ..." or "outside <level> validity ...; <what to do>". NL4's quartic series of the
   shortening and curvature (and LIN's neglect of the shortening) is off by more than ~1 % once v_s^2 > 0.1
   (|v_s| > 0.32); NLX is exact in the slope but its curvature v_ss^2/(1 - v_s^2) diverges as the slope turns
@@ -35,7 +35,8 @@ import pytest
 
 from model.dynamics import build_model
 from model.scene import Scene, load_scene
-from model.simulate import VALIDITY_LIMITS, Trajectory, simulate
+from model.simulate import Trajectory, simulate
+from model.validity import VALIDITY_LIMITS
 from ocp.inverse import rigid_design, shortest_feasible_time
 from ocp.profiles import make_profile
 from ocp.verify import Verification, verify

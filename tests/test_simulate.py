@@ -14,7 +14,8 @@ import pytest
 from model.dynamics import build_model
 from model.errors import InputError, SimulationFailed
 from model.scene import load_scene, scene_to_toml
-from model.simulate import VALIDITY_LIMITS, DriveSignal, simulate
+from model.simulate import DriveSignal, simulate
+from model.validity import VALIDITY_LIMITS
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
 
