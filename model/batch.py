@@ -4,33 +4,29 @@ Cases that share a model structure (``model.dynamics.structure_key``) share the 
 ``output(x, u, p)`` and differ only in the parameter vector p (EI, hub inertia, motor, damping) and in their drive
 signal. ``simulate_batch`` stacks B copies of the ode (``Function.map``, the compiled right-hand side of
 ``model.compiled`` with ``compiled=True``) into one ODE of B*nx states, each copy with its own p and its own
-signal, and integrates it with one CVODES (or IDAS) call per segment. The per-step cost of the integrator (about
-3 us of CasADi and SUNDIALS overhead a step, which dominates a single small model) is then shared by B cases.
+signal, and integrates it with one CVODES (or IDAS) call per segment. The integrator's fixed cost a step (CasADi
+and SUNDIALS overhead, which dominates a single small model) is then shared by B cases.
 
 Inputs are handled as in ``model.simulate``: linear-hold signals only; the integrator restarts at every case's
 breakpoints (the union over the batch), and inside a segment each case's samples (``DriveSignal.segment``) feed a
 linear lookup in the right-hand side. The samples are data of the lookup Function (one lookup per distinct sample
 grid; cases with equal grids, such as rigid designs of one slew, share one), not integrator parameters: CasADi
-copies the parameter vector into its work memory at every right-hand-side evaluation, and B cases x 4,000
-samples made that copy 1/3 of the run time. The lookups are built once a batch, on each case's own pieces
-between its breakpoints; the integrator for each batch and segment (~2-20 ms for B = 25).
+copies the parameter vector into its work memory at every right-hand-side evaluation, which for B cases of
+thousands of samples each was a large share of the run time. The lookups are built once a batch, on each case's
+own pieces between its breakpoints; an integrator is built for each batch and segment.
 
 Accuracy. The local error test is on the weighted RMS norm of the whole stacked vector, with the same rtol and
 atol for every component as a single run. For identical copies this is exactly the single-run test; for
 different cases the RMS lets one case's own local error exceed the batch's norm by up to sqrt(B) (one case much
-harder than all others). In practice the copies' errors peak at different phases of their vibrations, the
-shared step cannot exploit any one case's quiet phases, and a batch takes 1.5-1.8x the steps of a single run at
-a lower order: measured against rtol-1e-11 references (tests/test_batch.py), a batched case's global error is
-0.1-1.2x its single run's on the 2-mode benchmark scene and 0.3-2.8x on a 1-mode batch mixing slew times, i.e.
-of the same order; results differ from single runs within those errors. Dividing rtol and atol by sqrt(B) would
-make each case pass its own single-run local test at every step (measured: +15 % time, and still not a bound on
-the global error); it is not done.
+harder than all others). In practice the copies' errors peak at different phases of their vibrations, so the
+shared step cannot exploit any one case's quiet phases: a batch takes more steps than a single run, at a lower
+order, and a batched case's global error is of the same order as its single run's (tests/test_batch.py measures
+it against tight references); results differ from single runs within those errors. Dividing rtol and atol by
+sqrt(B) would make each case pass its own single-run local test at every step, but costs time and is still not
+a bound on the global error; it is not done.
 
-Cost (2-mode NL4, 8 s, rtol 1e-6, Adams, compiled; the shared 2-core machine): ~1.7 us a case and step against
-~4.4 us alone, 13-17 ms of integration a case for B = 10..128 against ~25-29 ms alone; outputs (compiled, 4,001
-times) ~5 ms a case. Functional iteration instead of Newton takes 1.3-1.5x the steps (the 2 ms electrical time
-constant limits it) and is slower; the sparse direct solvers ("qr", the default, and "csparse") are equal on
-the block-diagonal Jacobian; CVODES's Adams order cap and ``always_recalculate_jacobian`` change nothing.
+Cost: BENCHMARKS.md, "Batch studies" (``scripts/bench_study.py``): the step and case costs against single runs,
+the batch size, and the solver options checked and found no faster.
 """
 
 from __future__ import annotations
@@ -50,10 +46,9 @@ from .validity import Validity
 BATCH_METHODS = ("cvodes", "adams", "idas")
 """The adaptive methods of ``model.simulate.METHODS``, the ones a batch integrates."""
 BATCH_SIZE = 25
-"""Default number of cases a batch. The cost a case is flat from B = 10 to 125 (scripts/bench_study.py: 27-35 ms
-CPU a case serially over repeated runs, no trend; integration 13-17 ms): a larger batch shares the per-step
-overhead more but takes more steps. 25 keeps a 250-case structure in ten batches (load balance) and a failing
-case's batch small."""
+"""Default number of cases a batch. The cost a case is flat in B over 10..125 (BENCHMARKS.md, "Batch studies"): a
+larger batch shares the per-step overhead more but takes more steps. 25 keeps a 250-case structure in ten batches
+(load balance) and a failing case's batch small."""
 BATCH_MAX_STEPS = 20000
 """Step limit of a batch between two output times, 1/10 of ``model.simulate``'s: a case that needs more fails
 its batch early (the batch's work is B times a case's) and is then simulated alone, with the full limit."""
