@@ -119,6 +119,12 @@ def build_model(scene: Scene, form: str = "auto") -> Model:
     return dataclasses.replace(_build_structure(structure_key(scene), form), scene=scene, p=parameter_vector(scene))
 
 
+def clear_model_cache() -> None:
+    """Forget every built model structure, so that the next ``build_model`` builds its Functions again (what a
+    benchmark of the build times)."""
+    _build_structure.cache_clear()
+
+
 @functools.lru_cache(maxsize=64)
 def _build_structure(scene: Scene, form: str) -> Model:
     fid = scene.model

@@ -19,7 +19,7 @@ import json
 import numpy as np
 
 from _bench_common import cpu, interp_time, scipy_run
-from model.dynamics import _build_structure, build_model
+from model.dynamics import build_model, clear_model_cache
 from model.scene import load_scene
 from model.simulate import simulate
 from ocp.inverse import design_signal
@@ -31,7 +31,7 @@ RTOLS = (1e-6, 1e-8, 1e-10)
 
 def build_time(scene, repeat) -> float:
     def build():
-        _build_structure.cache_clear()
+        clear_model_cache()
         return build_model(scene)
     return cpu(build, repeat)[0]
 
