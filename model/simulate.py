@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import functools
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -397,9 +396,3 @@ def failure_reason(exc: Exception) -> str:
     puts the reason there), at most 300 characters."""
     lines = [ln for ln in str(exc).splitlines() if ln.strip()]
     return lines[-1][:300] if lines else type(exc).__name__
-
-
-def write_summary(path: str | Path, summary: dict) -> None:
-    """Write a summary dict as pretty JSON (numpy scalars converted)."""
-    Path(path).write_text(json.dumps(summary, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
-                          + "\n")

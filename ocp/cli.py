@@ -25,10 +25,10 @@ from model.analysis import describe
 from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
-from model.simulate import DriveSignal, simulate, write_summary
+from model.simulate import DriveSignal, simulate
 from ocp.inverse import _check_designable, enforce_limits, rigid_design
 from ocp.profiles import PROFILE_KINDS, make_profile
-from ocp.report import design_figures
+from ocp.report import design_figures, write_summary
 from ocp.robust import parse_robust
 from ocp.identify_cli import add_identify_parser
 from ocp.comparison import INSENSITIVITY_POINTS

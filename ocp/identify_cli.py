@@ -11,9 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from model.scene import load_scene, scene_to_toml  # noqa: E402
-from model.simulate import write_summary  # noqa: E402
 from ocp.identify import DEFAULT_FIT_MODES, FITTABLE, Identification, Measurements, identify  # noqa: E402
-from ocp.report import UNITS  # noqa: E402
+from ocp.report import UNITS, write_summary  # noqa: E402
 
 
 def add_identify_parser(subparsers) -> None:

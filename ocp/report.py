@@ -8,6 +8,7 @@ amplitude spectra (``ocp.verify.spectrum``) of the tip deflection and of the cur
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib
@@ -140,3 +141,9 @@ def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
         ax.axvline(T, color="k", lw=0.6, ls=":")
     tip.legend(fontsize=7, ncol=2)
     return _save(fig, path)
+
+
+def write_summary(path: str | Path, summary: dict) -> None:
+    """Write a summary dict as pretty JSON (numpy scalars converted): the summary.json of every command."""
+    Path(path).write_text(json.dumps(summary, indent=2, default=lambda o: o.item() if hasattr(o, "item") else str(o))
+                          + "\n")

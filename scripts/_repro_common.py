@@ -23,7 +23,7 @@ if str(ROOT) not in sys.path:          # runnable from the repo root without ins
 
 from model.analysis import coupled_frequencies, hub_locked_frequencies  # noqa: E402
 from model.dynamics import build_model  # noqa: E402
-from model.simulate import write_summary  # noqa: E402
+from ocp.report import write_summary  # noqa: E402
 from ocp.verify import Verification, spectrum, verify  # noqa: E402
 
 OUT = ROOT / "docs" / "figures" / "reproduction"
