@@ -183,7 +183,9 @@ def _linear_arm(scene: Scene) -> _LinearArm:
 def _state_space(lin: _LinearArm, n: int, inductance: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """(A, B, B_q, nv) of the n-mode linear model: state z = [q (n), v (nv)(, i)] with v = [theta_dot, q_dot]
     (q_dot for an angle drive, whose input is theta_ddot); theta is cyclic (it enters no equation), left out.
-    B (nz, 1) takes the drive input, B_q (nz, n) generalised forces on the q rows [J]."""
+    B (nz, 1) takes the drive input, B_q (nz, n) generalised forces on the q rows [J]. The mechanics are the leading
+    blocks of the 8-mode M0, K0 (not the Jacobian of an n-mode ``model.ode``, which gives M^-1 K and needs a model
+    built for each n); the motor and damping are ``model.motor``'s and ``model.modal``'s relations."""
     scene, mo = lin.scene, lin.scene.motor
     arm = scene.arm
     c = modal_damping(scene.model.damping, lin.omega[:n], arm.mass, arm.length)
