@@ -2,21 +2,21 @@
 
 Every error a user can cause ends in one line ``flexarm: error: ...`` and exit status 2; no traceback. A bad
 command-line value is refused before any work as ``flexarm: error: <option> = <value>: <reason>``: fixed ranges by
-the argparse types below (``_value``), ranges that depend on the scene or on other options by ``_check_<command>``,
+the argparse types of ``ocp.cli_options``, ranges that depend on the scene or on other options by its ``CHECKS``,
 run by ``main`` before the command. Limits: ``--vmax`` bounds the drive's input, the voltage [V] of a voltage
 drive or the hub torque [N m] of a torque drive; ``--imax`` [A] exists for a voltage drive only (a torque drive
 has no motor circuit in its model), and an angle drive takes no limit.
 """
 
+
 from __future__ import annotations
 
 import argparse
-import ast
 import json
+import logging
 import math
-import os
-import re
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -26,13 +26,17 @@ from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
 from model.simulate import DriveSignal, simulate
-from ocp.inverse import _check_designable, enforce_limits, rigid_design
+from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
+                             LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
+from ocp.comparison import INSENSITIVITY_POINTS, compare_slews
+from ocp.identify_cli import add_identify_parser
+from ocp.inverse import enforce_limits, rigid_design
 from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures, write_summary
-from ocp.robust import parse_robust
-from ocp.identify_cli import add_identify_parser
-from ocp.comparison import INSENSITIVITY_POINTS
-from ocp.study import add_study_parser
+from ocp.slew import optimal_slew, verified_minimum_time
+from ocp.study import load_study
+from ocp.study_results import read_results
+from ocp.study_run import run_study
 from ocp.verify import verify
 
 
@@ -158,8 +162,6 @@ def _print_design_table(summary: dict, runs: dict) -> None:
 def _show_progress(enabled: bool = True) -> None:
     """The INFO messages of ocp (the long steps of a slew) on stderr, each with the seconds since the start
     (``enabled`` False: none)."""
-    import logging
-    import time
     start = time.perf_counter()
 
     class Elapsed(logging.Formatter):
@@ -179,8 +181,6 @@ def _show_progress(enabled: bool = True) -> None:
 
 
 def _cmd_slew(args) -> int:
-    from ocp.comparison import compare_slews
-    from ocp.slew import optimal_slew, verified_minimum_time
     _show_progress(not args.quiet)
     scene = load_scene(args.scene)
     theta_T = np.radians(args.angle_deg)
@@ -210,224 +210,26 @@ def _cmd_slew(args) -> int:
     return 0
 
 
-# ---- command-line validation ------------------------------------------------------------------------------------
-
-class _Parser(argparse.ArgumentParser):
-    """argparse in the house format: an error is one line ``flexarm: error: <option> = <value>: <reason>``, exit
-    status 2. Options are spelled out (no abbreviations: ``--t 2`` is not silently ``--time 2``), and a value
-    like ``-1e3``, ``-inf`` or ``-nan`` is a value, not an option (argparse's own test knows ``-12`` and ``-1.5``
-    only), so that its type refuses it by name."""
-
-    def __init__(self, *args, **kwargs):
-        kwargs.setdefault("allow_abbrev", False)
-        super().__init__(*args, **kwargs)
-        self._negative_number_matcher = re.compile(
-            r"^-(\d[\d_]*\.?[\d_]*|\.\d[\d_]*)(e[-+]?\d+)?$|^-(inf|infinity|nan)$", re.IGNORECASE)
-
-    def error(self, message: str):
-        self.exit(2, f"flexarm: error: {_one_line(message)}\n")
+def _cmd_study(args) -> int:
+    """The ``flexarm study`` command: prints one summary line; exit 0 if every case is ok, 1 if some failed."""
+    if args.dask is not None and args.workers is not None:
+        raise InputError("--workers and --dask exclude each other (a Dask cluster sizes itself)")
+    study = load_study(args.study)
+    run = run_study(study, args.out, workers=args.workers, dask=args.dask, progress=not args.quiet,
+                    figures=not args.no_figures, max_cases=args.max_cases, retry_failed=args.retry_failed)
+    rows = read_results(run.results)
+    failed = sum(r["status"] == "failed" for r in rows)
+    print(f"study {study.name}: {run.total} cases, {run.skipped} already done, {run.computed} computed "
+          f"({run.failed} failed) in {run.wall_time_s:.1f} s with {run.executor}; {failed} failed in all; "
+          f"wrote {run.results}")
+    return 1 if failed else 0
 
 
-def _shown(text) -> str:
-    """A command-line value as typed, quoted when it is empty or not printable (the error stays one line)."""
-    text = str(text)
-    return text if text.strip() and text.isprintable() else repr(text)
-
-
-_QUOTED = r"""('.*'|".*")"""     # a value in argparse's message: its repr
-
-
-def _one_line(message: str) -> str:
-    """argparse's error message as ``<option> = <value>: <reason>``."""
-    m = re.fullmatch(r"argument (\S+): (.*)", message, re.DOTALL)
-    if m:
-        option, rest = m.groups()
-        if rest.startswith("= "):                       # from _value: value and reason already in place
-            return f"{option} {rest}"
-        if c := re.fullmatch(rf"invalid choice: {_QUOTED} \(choose from (.*)\)", rest, re.DOTALL):
-            return f"{option} = {_shown(ast.literal_eval(c[1]))}: must be one of {c[2].replace(chr(39), '')}"
-        if c := re.fullmatch(rf"invalid (int|float) value: {_QUOTED}", rest, re.DOTALL):
-            kind = "an integer" if c[1] == "int" else "a number"
-            return f"{option} = {_shown(ast.literal_eval(c[2]))}: must be {kind}"
-        if c := re.fullmatch(rf"ignored explicit argument {_QUOTED}", rest, re.DOTALL):
-            return f"{option} = {_shown(ast.literal_eval(c[1]))}: takes no value"
-        if rest.startswith("expected "):                # "expected one argument"
-            return f"{option} = (missing): expects a value"
-        return f"{option} = (invalid): {_shown(rest)}"
-    if m := re.fullmatch(r"the following arguments are required: (.*)", message, re.DOTALL):
-        return f"{m[1]} = (missing): is required"
-    if m := re.fullmatch(r"unrecognized arguments: (.*)", message, re.DOTALL):
-        first, _, rest = m[1].partition(" ")
-        if first.startswith("-"):
-            option, eq, value = first.partition("=")
-            return f"{_shown(option)} = {_shown(value if eq else rest) if (eq or rest) else '(none)'}: unknown option"
-        return f"arguments = {_shown(m[1])}: unexpected (see --help)"
-    return f"arguments = (invalid): {_shown(message)}"
-
-
-def _value(kind: type, ok, reason: str):
-    """An argparse type: the text as ``kind`` (int, or float: finite only), refused with ``reason`` unless
-    ``ok(value)``; the error carries the value as typed."""
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            value = None
-        if value is None or not math.isfinite(value):
-            what = "an integer" if kind is int else "a finite number"
-            raise argparse.ArgumentTypeError(f"= {_shown(text)}: must be {what}")
-        if not ok(value):
-            raise argparse.ArgumentTypeError(f"= {_shown(text)}: {reason}")
-        return value
-    return parse
-
-
-DEFAULT_TIME = 4.0       # slew time T [s] of slew and design without --time
-MAX_SAMPLES = 10**6      # output samples: the 1 ms grid of a simulation (or verification over 2 T), input.csv
-MAX_WORKERS = 256        # local processes or LocalCluster workers; more only oversubscribe a machine
-MIN_INTERVALS = 20       # K >= the largest state count (19: 8 modes, hub, current) + 1, else the rest-to-rest NLP
-                         # has more equations than unknowns (K = 1, 2 on a 1-mode scene: "infeasible" answers)
-ANGLE_DEG = _value(float, lambda v: 1e-3 <= abs(v) <= 3600.0, "must satisfy 1e-3 <= |angle| <= 3600 deg (a "
-                   "rest-to-rest slew, either sign, of at most ten turns)")
-TIME = _value(float, lambda v: 1e-3 <= v <= 500.0, "must lie in [0.001, 500] s (the verification simulates 2 T on "
-              "a 1 ms grid: at most 1e6 samples)")
-T_END = _value(float, lambda v: 1e-3 <= v <= 1000.0, "must lie in [0.001, 1000] s (the output grid is 1 ms: at "
-               "most 1e6 samples)")
-POSITIVE_TIME = _value(float, lambda v: v > 0, "must be > 0 s")
-LIMIT = _value(float, lambda v: 1e-12 <= v <= 1e15, "must be a positive limit in [1e-12, 1e15]")
-ACCEL_FRACTION = _value(float, lambda v: 0 < v <= 0.5, "must satisfy 0 < accel_fraction <= 0.5")
-RTOL = _value(float, lambda v: 1e-15 <= v < 1, "must lie in [1e-15, 1) (double precision cannot do better)")
-ATOL = _value(float, lambda v: 1e-20 <= v < 1, "must lie in [1e-20, 1) (CVODES fails at 1e-300: the error weights "
-              "overflow)")
-INTERVALS = _value(int, lambda v: MIN_INTERVALS <= v <= 4000, f"must be an integer in {MIN_INTERVALS}..4000 (fewer "
-                   "intervals over-determine the rest-to-rest NLP; 4000 is 10 x the refinement's cap)")
-DEGREE = _value(int, lambda v: 1 <= v <= 5, "must be an integer in 1..5")
-CURVE_POINTS = _value(int, lambda v: v == 0 or 3 <= v <= 401, "must be 0 (no curve) or an integer in 3..401")
-DASK_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?"                      # [scheme://]HOST[:PORT]
-                          r"(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)(?::(\d{1,5}))?")
-
-
-def _refuse(option: str, value, reason: str):
-    raise InputError(f"{option} = {_shown(value)}: {reason}")
-
+# ---- the parser -------------------------------------------------------------------------------------------------
 
 def _add_tolerances(parser) -> None:
     parser.add_argument("--rtol", type=RTOL, default=1e-8, help="integrator relative tolerance (default 1e-8)")
     parser.add_argument("--atol", type=ATOL, default=1e-10, help="integrator absolute tolerance (default 1e-10)")
-
-
-def _check_path(option: str, text: str, folder: bool) -> None:
-    """An output folder that can be made or written (``folder``), or an existing readable file."""
-    if "\0" in text:                             # no OS path holds one (pathlib would only answer False)
-        _refuse(option, text, "contains a NUL character")
-    try:
-        path = Path(text)
-        if not folder:
-            if not (text.strip() and path.is_file() and os.access(path, os.R_OK)):
-                _refuse(option, text, "is not a readable file")
-            return
-        if not text.strip():
-            _refuse(option, text, "must name a folder")
-        for p in (path, *path.parents):
-            if p.exists():
-                if not p.is_dir():
-                    _refuse(option, text, f"{p} is a file, not a folder")
-                if not os.access(p, os.W_OK | os.X_OK):
-                    _refuse(option, text, f"cannot write in {p}")
-                return
-    except InputError:
-        raise
-    except (OSError, ValueError) as exc:        # a name too long, ...
-        _refuse(option, text, f"is not a usable path ({getattr(exc, 'strerror', None) or exc})")
-
-
-def _check_limits(args, scene) -> None:
-    """--vmax bounds the drive's input (V, or N m for a torque drive); --imax needs a motor circuit."""
-    kind = scene.drive.kind
-    if args.imax is not None and kind != "voltage":
-        _refuse("--imax", f"{args.imax:g}", f"has no meaning for {'an' if kind == 'angle' else 'a'} {kind} drive "
-                f"(scene {scene.name}: no motor circuit in its model"
-                + ("; --vmax bounds the hub torque [N m])" if kind == "torque" else ")"))
-    if args.vmax is not None and kind == "angle":
-        _refuse("--vmax", f"{args.vmax:g}", f"has no meaning for an angle drive (scene {scene.name}: the hub angle "
-                "is prescribed)")
-
-
-def _default_time(args) -> None:
-    """--time defaults to 4 s (a minimum-time slew chooses its own: a given --time is refused there)."""
-    if getattr(args, "minimum_time", False):
-        if args.time is not None:
-            _refuse("--time", f"{args.time:g}", "--minimum-time finds the slew time itself: give one or the other")
-    elif args.time is None:
-        args.time = DEFAULT_TIME
-
-
-def _check_slew(args) -> None:
-    """The scene-dependent checks of ``flexarm slew``; ``args.robust`` becomes {field: (lo, hi)} (or None)."""
-    _default_time(args)
-    scene = load_scene(args.scene)
-    if scene.drive.kind == "angle":
-        _refuse("scene", args.scene, "has an angle drive: optimal slews need a voltage or torque drive")
-    _check_limits(args, scene)
-    _check_path("--out", args.out, folder=True)
-    if args.robust is not None:
-        args.robust = parse_robust(args.robust, scene)
-
-
-def _check_design(args) -> None:
-    _default_time(args)
-    scene = load_scene(args.scene)
-    _check_limits(args, scene)
-    _check_path("--out", args.out, folder=True)
-    if args.accel_fraction is not None and args.profile != "trapezoidal":
-        _refuse("--accel-fraction", f"{args.accel_fraction:g}", f"only the trapezoidal profile has one (--profile "
-                f"is {args.profile})")
-    if not args.time / MAX_SAMPLES <= args.dt <= args.time:
-        _refuse("--dt", f"{args.dt:g}", f"must lie in [T/1e6, T] = [{args.time / MAX_SAMPLES:g}, {args.time:g}] s "
-                "(at most 1e6 samples in input.csv)")
-    kw = {} if args.accel_fraction is None else {"accel_fraction": args.accel_fraction}
-    try:
-        _check_designable(scene, make_profile(args.profile, math.radians(args.angle_deg), args.time, **kw))
-    except InputError as exc:
-        _refuse("--profile", args.profile, str(exc).removeprefix(f"profile {args.profile}: "))
-
-
-def _check_simulate(args) -> None:
-    scene = load_scene(args.scene)
-    _check_path("--out", args.out, folder=True)
-    if args.input is None:
-        if args.hold != "linear":
-            _refuse("--hold", args.hold, "applies to an --input signal (the built-in manoeuvre is sampled for a "
-                    "linear hold)")
-        return
-    _check_path("--input", args.input, folder=False)
-    try:
-        DriveSignal.from_csv(args.input, scene.drive.kind, hold=args.hold)
-    except InputError as exc:
-        _refuse("--input", args.input, str(exc).removeprefix(f"input file {args.input}: "))
-
-
-def _check_study(args) -> None:
-    _check_path("study", args.study, folder=False)
-    _check_path("--out", args.out, folder=True)
-    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
-        _refuse("--workers", args.workers, f"must be an integer in 1..{MAX_WORKERS}")
-    if args.max_cases is not None and args.max_cases < 1:
-        _refuse("--max-cases", args.max_cases, "must be an integer >= 1")
-    if args.dask is None:
-        return
-    if args.workers is not None:
-        _refuse("--workers", args.workers, "excludes --dask (a Dask cluster sizes itself)")
-    if args.dask.startswith("local:"):
-        n = args.dask.removeprefix("local:")
-        if not (n.isdecimal() and 1 <= int(n) <= MAX_WORKERS):
-            _refuse("--dask", args.dask, f"local:N needs a worker count N in 1..{MAX_WORKERS}")
-    elif not ((m := DASK_ADDRESS.fullmatch(args.dask)) and (m[1] is None or 1 <= int(m[1]) <= 65535)):
-        _refuse("--dask", args.dask, "must be a scheduler address [tcp://]HOST[:PORT] (tls, ws, wss, ucx too) or "
-                "local:N")
-
-
-CHECKS = {"slew": _check_slew, "design": _check_design, "simulate": _check_simulate, "study": _check_study}
 
 
 def _add_slew_request(parser) -> None:
@@ -441,8 +243,28 @@ def _add_slew_request(parser) -> None:
     parser.add_argument("--imax", type=LIMIT, help="current limit [A], voltage drives only (default: the scene's)")
 
 
+def _add_study_parser(subparsers) -> None:
+    """Add ``flexarm study STUDY.toml --out DIR [--workers N] [--dask ADDRESS | --dask local:N]``."""
+    p = subparsers.add_parser("study", help="run a batch parameter study (resumable)",
+                              description="Run a parameter study file; results stream to DIR/results.csv and a "
+                                          "rerun with the same DIR skips finished cases.")
+    p.add_argument("study", help="study file (TOML)")
+    p.add_argument("--out", required=True, help="output folder (results.csv, study.json, figures/)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: the number of cores; 1 = serial in this process)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help='a Dask scheduler address (tcp://host:8786), or "local:N" to start a LocalCluster of N workers')
+    p.add_argument("--max-cases", type=int, default=None, help="stop after this many new cases (rerun to resume)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun cases recorded as failed")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_study)
+
+
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="flexarm", description=__doc__.splitlines()[0])
+    parser = Parser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("presets", help="list the built-in scenes").set_defaults(func=_cmd_presets)
     show = sub.add_parser("show", help="print a scene and its derived figures")
@@ -504,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "are ~5x faster), no, or auto (when cached or quick to compile; default)")
     sl.add_argument("--out", default="flexarm-out/slew", help="output folder (default flexarm-out/slew)")
     sl.set_defaults(func=_cmd_slew)
-    add_study_parser(sub)
+    _add_study_parser(sub)
     add_identify_parser(sub)
     return parser
 

@@ -1,10 +1,13 @@
-"""Executors of a study's chunks (``ocp.study.plan_chunks``) and the progress bar.
+"""Executors of a study's chunks (``ocp.study_run.plan_chunks``) and the progress bar.
 
-Each executor calls ``on_row(row)`` in the calling process as every case finishes (chunks of local processes
-and Dask report when the chunk finishes, the serial executor when the case or its batch does: see
-``ocp.study.iter_chunk``). A chunk that raises, or whose worker dies, is retried case by case;
-a case that still cannot run is recorded as failed with the reason. Parallelism is by processes only: Ipopt
-(optimal slews) is not safe in several threads of one process.
+An executor is given what it runs: the chunks, a chunk runner ``run_chunk(chunk)`` (an iterable of rows, dicts)
+and a row sink ``on_row(row)``, called in the calling process as every case finishes (chunks of local processes
+and Dask report when the chunk finishes, the serial executor as ``run_chunk`` yields: see
+``ocp.study_cases.iter_chunk``). For processes and Dask, ``run_chunk`` and the chunks are pickled to the workers
+(a module-level function or a ``functools.partial`` of one, not a closure). A chunk that raises, or whose worker
+dies, is retried case by case (``chunk.split()``); a case that still cannot run is recorded as failed with the
+reason (``chunk.failed_rows(reason)``). Parallelism is by processes only: Ipopt (optimal slews) is not safe in
+several threads of one process.
 
 * serial: in this process;
 * processes: ``concurrent.futures.ProcessPoolExecutor`` with the "spawn" start method (no forked CasADi state);
@@ -26,45 +29,37 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from model.errors import InputError
 
 
-def _failed_rows(cases, reason: str) -> list[dict]:
-    return [{"case_id": c.case_id, "index": str(c.index), **{n: _plain(v) for n, v in c.values},
-             "status": "failed", "message": reason} for c in cases]
-
-
-def _plain(v) -> str:
-    from ocp.study import _fmt
-    return _fmt(v)
-
-
-def run_serial(study, chunks, on_row) -> None:
-    """Chunks in this process, each row reported as it finishes (a batch's rows together)."""
-    from ocp.study import iter_chunk
-    for cases, compiled in chunks:
-        for row in iter_chunk(study, cases, compiled):
+def run_serial(chunks, run_chunk, on_row) -> None:
+    """Chunks in this process, each row reported as ``run_chunk`` yields it (a batch's rows together)."""
+    for chunk in chunks:
+        for row in run_chunk(chunk):
             on_row(row)
 
 
-def run_processes(study, chunks, workers: int, on_row) -> None:
+def _rows(run_chunk, chunk) -> list[dict]:
+    """All the rows of a chunk, what a worker sends back (a generator cannot be pickled)."""
+    return list(run_chunk(chunk))
+
+
+def run_processes(chunks, run_chunk, workers: int, on_row) -> None:
     """Chunks in ``workers`` local processes; after a crash (a worker killed, a segfault), the unfinished
     chunks are retried one case at a time in a fresh pool, and a case that kills its worker again fails."""
-    from ocp.study import run_chunk
     pending, attempt = list(chunks), 0
     while pending:
         attempt += 1
         retry = []
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(workers, len(pending)), mp_context=ctx) as pool:
-            futures = {pool.submit(run_chunk, study, cases, compiled): (cases, compiled) for cases, compiled in pending}
+            futures = {pool.submit(_rows, run_chunk, chunk): chunk for chunk in pending}
             for fut in as_completed(futures):
-                cases, compiled = futures[fut]
+                chunk = futures[fut]
                 try:
                     rows = fut.result()
                 except Exception as exc:  # noqa: BLE001 (BrokenProcessPool, pickling, ...)
                     if attempt == 1:
-                        retry += [([c], compiled) for c in cases]
+                        retry += chunk.split()
                     else:
-                        rows = _failed_rows(cases, f"worker process failed: {type(exc).__name__}: {exc}")
-                        for row in rows:
+                        for row in chunk.failed_rows(f"worker process failed: {type(exc).__name__}: {exc}"):
                             on_row(row)
                     continue
                 for row in rows:
@@ -87,16 +82,15 @@ def dask_workers(spec: str) -> int:
 
 def _import_distributed():
     try:
-        import distributed
+        import distributed   # here, not at the top: Dask is an optional extra
     except ImportError:
         raise InputError("--dask needs Dask distributed: pip install 'flexarm[dask]'") from None
     return distributed
 
 
-def run_dask(study, chunks, spec: str, on_row) -> None:
+def run_dask(chunks, run_chunk, spec: str, on_row) -> None:
     """Chunks as Dask futures on a scheduler address, or on a LocalCluster started for the run ("local:N")."""
     distributed = _import_distributed()
-    from ocp.study import run_case, run_chunk
     cluster = None
     if spec.startswith("local:"):
         cluster = distributed.LocalCluster(n_workers=dask_workers(spec), processes=True, threads_per_worker=1,
@@ -108,23 +102,23 @@ def run_dask(study, chunks, spec: str, on_row) -> None:
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--dask {spec!r}: cannot connect to the scheduler ({exc})") from None
     try:
-        futures = {client.submit(run_chunk, study, cases, compiled, pure=False): (cases, compiled)
-                   for cases, compiled in chunks}
+        futures = {client.submit(_rows, run_chunk, chunk, pure=False): chunk for chunk in chunks}
         retry = {}
         for fut in distributed.as_completed(futures):
-            cases, compiled = futures[fut]
             try:
                 rows = fut.result()
             except Exception:  # noqa: BLE001 (a lost worker, ...): retry case by case
-                retry.update({client.submit(run_case, study, c, compiled, pure=False): c for c in cases})
+                retry.update({client.submit(_rows, run_chunk, one, pure=False): one for one in futures[fut].split()})
                 continue
             for row in rows:
                 on_row(row)
         for fut in distributed.as_completed(list(retry)):
             try:
-                on_row(fut.result())
+                rows = fut.result()
             except Exception as exc:  # noqa: BLE001
-                on_row(_failed_rows([retry[fut]], f"Dask worker failed: {type(exc).__name__}: {exc}")[0])
+                rows = retry[fut].failed_rows(f"Dask worker failed: {type(exc).__name__}: {exc}")
+            for row in rows:
+                on_row(row)
     finally:
         client.close()
         if cluster is not None:

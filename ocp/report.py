@@ -3,12 +3,14 @@
 ``design_figures(out_dir, signal, runs, T)`` draws, for one or more labelled runs (``ocp.verify.Verification``)
 of the same drive ``signal``: the input, hub angle, hub velocity, tip deflection, armature current, and the
 amplitude spectra (``ocp.verify.spectrum``) of the tip deflection and of the current over the residual window
-[T, 2T] with each run's dominant residual frequency marked.
+[T, 2T] with each run's dominant residual frequency marked. ``study_figures(folder, study, rows)`` draws a
+parameter study's metrics (``ocp.study``, the rows of its results.csv) against its swept parameters.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import matplotlib
@@ -18,6 +20,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from model.simulate import DriveSignal  # noqa: E402
+from ocp.study import Study  # noqa: E402
+from ocp.study_results import csv_value  # noqa: E402
 from ocp.verify import spectrum  # noqa: E402
 
 UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current": "A", "voltage": "V",
@@ -141,6 +145,86 @@ def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
         ax.axvline(T, color="k", lw=0.6, ls=":")
     tip.legend(fontsize=7, ncol=2)
     return _save(fig, path)
+
+
+FIGURE_METRICS = ("residual_amplitude", "peak_current", "peak_voltage", "residual_frequency_hz", "current_peak_hz",
+                  "solve_time_s")
+_METRIC_UNITS = {"residual_amplitude": "m", "peak_current": "A", "peak_voltage": "V", "residual_frequency_hz": "Hz",
+          "current_peak_hz": "Hz", "solve_time_s": "s"}
+
+
+def _value(text: str) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _axis(study: Study, name: str, rows: list[dict]):
+    """Positions and tick labels of a swept parameter: numeric, or categorical when a value is not finite."""
+    labels = [r[name] for r in rows]
+    nums = np.array([_value(t) for t in labels])
+    if study.sweep_kind == "grid":
+        order = [csv_value(v) if not isinstance(v, str) else v for v in dict(study.params)[name]]
+        if not np.all(np.isfinite(nums)):
+            pos = np.array([order.index(t) if t in order else math.nan for t in labels], float)
+            return pos, order, True
+    return nums, None, False
+
+
+def study_figures(folder: str | Path, study: Study, rows: list[dict]) -> list[Path]:
+    """The metrics against the swept parameters, one PNG a metric: lines (one a task) for a 1-D sweep, heat maps
+    (one a task) for a 2-D grid, scatter plots against each parameter otherwise. Failed cases are left out."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    ok = [r for r in rows if r.get("status") == "ok"]
+    names = study.param_names
+    written = []
+    if not ok:
+        return written
+    for metric in FIGURE_METRICS:
+        tasks = [t for t in study.tasks if f"{t}.{metric}" in ok[0]
+                 and np.any(np.isfinite([_value(r[f"{t}.{metric}"]) for r in ok]))]
+        if not tasks:
+            continue
+        label = f"{metric} [{_METRIC_UNITS[metric]}]"
+        if len(names) == 2 and study.sweep_kind == "grid":
+            (xn, xv), (yn, yv) = study.params
+            fig, axes = plt.subplots(1, len(tasks), figsize=(4.6 * len(tasks), 3.8), squeeze=False)
+            xl = [v if isinstance(v, str) else csv_value(v) for v in xv]
+            yl = [v if isinstance(v, str) else csv_value(v) for v in yv]
+            for ax, task in zip(axes[0], tasks):
+                grid = np.full((len(yl), len(xl)), math.nan)
+                for r in ok:
+                    if r[xn] in xl and r[yn] in yl:
+                        grid[yl.index(r[yn]), xl.index(r[xn])] = _value(r[f"{task}.{metric}"])
+                im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+                ax.set(xticks=range(len(xl)), xticklabels=xl, yticks=range(len(yl)), yticklabels=yl,
+                       xlabel=xn, ylabel=yn, title=task)
+                fig.colorbar(im, ax=ax, label=label)
+        else:
+            fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 3.6), squeeze=False)
+            for ax, name in zip(axes[0], names):
+                pos, ticks, categorical = _axis(study, name, ok)
+                for task in tasks:
+                    y = np.array([_value(r[f"{task}.{metric}"]) for r in ok])
+                    order = np.argsort(pos, kind="stable")
+                    if len(names) == 1:
+                        ax.plot(pos[order], y[order], "o-", label=task)
+                    else:
+                        ax.plot(pos, y, "o", ms=3, alpha=0.7, label=task)
+                if categorical:
+                    ax.set(xticks=range(len(ticks)), xticklabels=ticks)
+                ax.set(xlabel=name, ylabel=label)
+                ax.grid(True, alpha=0.3)
+                ax.legend(fontsize=8)
+        fig.suptitle(f"{study.name}: {metric}")
+        fig.tight_layout()
+        path = folder / f"{metric}.png"
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+    return written
 
 
 def write_summary(path: str | Path, summary: dict) -> None:

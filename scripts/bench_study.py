@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from model.batch import BATCH_SIZE
-from ocp.study import parse_study, run_study
+from ocp.study import parse_study
+from ocp.study_run import run_study
 
 TARGET = 50.0
 """Cases a second the issue asks for on this 2-core machine."""

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from model.scene import load_scene
-from ocp.study import parse_study, run_study
+from ocp.study import parse_study
+from ocp.study_run import run_study
 
 DEFAULT_JSON = Path(__file__).resolve().parents[1] / "docs" / "studies" / "bench_study_optimal.json"
 

@@ -3,7 +3,7 @@
 Each study's results.csv, study.json and figures/ are deleted, then the study is run again from its study file
 (scripts/example_studies/<name>.toml) by scripts/example_studies/run_examples.py, which also refreshes its entry
 of docs/studies/summary.json. tests/test_committed_results.py names this command when a committed study was made
-by other code (``ocp.study.code_fingerprint``).
+by other code (``ocp.study_results.code_fingerprint``).
 
     python scripts/regenerate_studies.py [--only NAME] [--workers N | --dask ADDRESS|local:N]
 """

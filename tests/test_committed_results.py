@@ -1,5 +1,5 @@
 """The committed studies (docs/studies/<name>/) are the current code's results: their study.json records the
-flexarm version and defaults of this code (``ocp.study.code_fingerprint``), their definition is their study
+flexarm version and defaults of this code (``ocp.study_results.code_fingerprint``), their definition is their study
 file's, and their results.csv has this code's columns and one row for each of the study's cases (a case id hashes
 the case's scene values, so a changed preset shows too). Reads files only: fast."""
 
@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from ocp import study as st
+from ocp.study_results import code_fingerprint, read_results
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("regenerate_studies", ROOT / "scripts" / "regenerate_studies.py")
@@ -41,7 +42,7 @@ def test_a_committed_study_was_made_by_the_current_code(name):
     folder, source = regenerate.DOCS / name, regenerate.study_file(name)
     hint = f"regenerate with: {regenerate.command(name)}"
     record = json.loads((folder / "study.json").read_text())
-    made, now = record.get("code", {}), st.code_fingerprint()
+    made, now = record.get("code", {}), code_fingerprint()
     changed = differences({k: made[k] for k in ("flexarm_version", "defaults") if k in made},
                           {k: now[k] for k in ("flexarm_version", "defaults")})
     assert not changed, f"{folder} was made by other code ({'; '.join(changed)[:1500]}); {hint}"
@@ -52,5 +53,5 @@ def test_a_committed_study_was_made_by_the_current_code(name):
     with open(folder / "results.csv", newline="") as fh:
         header = next(csv.reader(fh))
     assert header == study.columns(), f"{folder}/results.csv has other columns than the code's; {hint}"
-    ids = {r["case_id"] for r in st.read_results(folder / "results.csv")}
+    ids = {r["case_id"] for r in read_results(folder / "results.csv")}
     assert ids == {c.case_id for c in study.cases()}, f"{folder}/results.csv has other cases than the study's; {hint}"

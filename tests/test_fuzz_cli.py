@@ -9,7 +9,7 @@ and ``study``, both directions.
 * Every valid in-range value (the ends of each documented range included) must NOT be refused: the command is
   reached, with the value as typed.
 
-The command bodies (``_cmd_slew``, ``_cmd_design``, ``_cmd_simulate``, ``ocp.study.cmd_study``) are replaced by stubs
+The command bodies (``_cmd_slew``, ``_cmd_design``, ``_cmd_simulate``, ``_cmd_study``) are replaced by stubs
 that record their arguments: the point is the validation, which ``ocp.cli.main`` runs before the body, not the
 slews. Cases: one mutation at a time of every option of a valid base command line (each catalogue value), the
 scene-dependent cases (torque and angle drives, clamped roots, trapezoidal profiles), and seeded random combinations
@@ -33,7 +33,6 @@ from pathlib import Path
 import pytest
 
 import ocp.cli as cli
-import ocp.study
 from model.scene import load_scene, scene_to_toml
 from ocp.robust import parse_robust
 
@@ -229,9 +228,8 @@ def calls(monkeypatch) -> list:
     def stub(args):
         recorded.append((args.command, args))
         return 0
-    for name in ("_cmd_slew", "_cmd_design", "_cmd_simulate"):
+    for name in ("_cmd_slew", "_cmd_design", "_cmd_simulate", "_cmd_study"):
         monkeypatch.setattr(cli, name, stub)
-    monkeypatch.setattr(ocp.study, "cmd_study", stub)
     return recorded
 
 
@@ -335,14 +333,12 @@ def test_every_issue_case_through_the_executable(argv, tmp_path):
 
 def test_the_slew_body_gets_the_absolute_band(monkeypatch, tmp_path):
     """The validated --robust reaches optimal_slew as {field: (lo, hi)} absolute values (the stub stops there)."""
-    import ocp.slew
-
     class Reached(Exception):
         pass
 
     def stop(scene, theta_T, T, vmax, imax, **kw):
         raise Reached(theta_T, T, vmax, imax, kw)
-    monkeypatch.setattr(ocp.slew, "optimal_slew", stop)
+    monkeypatch.setattr(cli, "optimal_slew", stop)
     with pytest.raises(Reached) as got:
         cli.main(["slew", "em-Ke0.2", "--angle-deg", "-45", "--time", "2.2", "--K", "60",
                   "--robust", "EI=0.64:1.44,payload.mass=0.1", "--out", str(tmp_path / "o")])

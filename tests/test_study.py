@@ -17,7 +17,10 @@ from model.batch import BATCH_SIZE
 from model.errors import InputError
 from model.simulate import DriveSignal
 from ocp import study as st
+from ocp import study_cases
 from ocp.executors import Progress
+from ocp.study_results import code_fingerprint, read_results
+from ocp.study_run import plan_chunks, run_study
 
 # a short slew on a 1-mode linear model: each simulation takes a few hundredths of a second
 BASE = """
@@ -84,8 +87,8 @@ def test_a_study_error_stops_before_anything_runs(tmp_path):
 
 def test_invalid_physics_value_is_a_failed_case_and_the_others_complete(tmp_path):
     study = st.load_study(write(tmp_path, '[sweep.params]\n"root.K_e" = [-1, 10.0, "inf"]\n[tasks]\nrun=["rigid"]\n'))
-    run = st.run_study(study, tmp_path / "out", workers=1, progress=False, figures=False)
-    rows = st.read_results(run.results)
+    run = run_study(study, tmp_path / "out", workers=1, progress=False, figures=False)
+    rows = read_results(run.results)
     assert [r["status"] for r in rows] == ["failed", "ok", "ok"]
     assert rows[0]["message"] == "root.K_e = -1.0: must be > 0"
     assert rows[0]["rigid.residual_amplitude"] == ""
@@ -123,7 +126,7 @@ def test_cases_sharing_a_model_structure_share_a_chunk(tmp_path):
     """EI, hub inertia and motor parameters are inputs p of one Function; payload mass changes mode shapes."""
     study = st.load_study(write(tmp_path, '[sweep.params]\n"payload.mass" = [0.0, 0.2]\n'
                                           '"arm.EI" = [60.0, 70.0, 80.0]\n"motor.R_a" = [1.0, 1.5]\n'))
-    chunks = st.plan_chunks(study, study.cases(), workers=1, chunk_size=100)
+    chunks = plan_chunks(study, study.cases(), workers=1, chunk_size=100)
     assert [len(c) for c, _ in chunks] == [6, 6]
     assert all(len({case.as_dict()["payload.mass"] for case in c}) == 1 for c, _ in chunks)
     assert all(compiled is False for _, compiled in chunks)
@@ -134,15 +137,15 @@ def test_a_batched_study_has_executor_independent_batches_of_one_structure(tmp_p
     of workers; with the optimal task (not batched) the chunks stay small, two a worker."""
     study = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = ' + str([60.0 + k / 4 for k in range(120)])
                                 + '\n[tasks]\nrun = ["rigid", "ei"]\n'))
-    assert st.batched(study)
+    assert study_cases.batched(study)
     n = math.ceil(120 / BATCH_SIZE)
     for workers in (1, 2, 7):
-        sizes = [len(c) for c, _ in st.plan_chunks(study, study.cases(), workers)]
+        sizes = [len(c) for c, _ in plan_chunks(study, study.cases(), workers)]
         assert len(sizes) == n and sum(sizes) == 120 and max(sizes) <= BATCH_SIZE and max(sizes) - min(sizes) <= 1
     mixed = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [60.0, 70.0, 80.0, 90.0]\n'
                                           '[tasks]\nrun = ["rigid", "optimal"]\n'))
-    assert not st.batched(mixed)
-    assert [len(c) for c, _ in st.plan_chunks(mixed, mixed.cases(), workers=2)] == [1, 1, 1, 1]
+    assert not study_cases.batched(mixed)
+    assert [len(c) for c, _ in plan_chunks(mixed, mixed.cases(), workers=2)] == [1, 1, 1, 1]
 
 
 def close(batched: dict, alone: dict, study) -> bool:
@@ -177,7 +180,7 @@ def test_a_case_failing_its_batch_fails_alone_and_the_others_complete(tmp_path, 
     within the integration tolerance."""
     study = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [60.0, 70.0, 80.0, 90.0]\n'
                                           '[tasks]\nrun = ["rigid", "zv"]\n'))
-    design = st._design_signal
+    design = study_cases._design_signal
 
     def overdriven(study, scene, task):
         signal = design(study, scene, task)
@@ -185,9 +188,9 @@ def test_a_case_failing_its_batch_fails_alone_and_the_others_complete(tmp_path, 
             return DriveSignal(signal.t, signal.values * 1e300, signal.hold, signal.names)
         return signal
 
-    monkeypatch.setattr(st, "_design_signal", overdriven)
-    runs = {label: st.read_results(st.run_study(study, tmp_path / label, workers=1, progress=False, figures=False,
-                                                chunk_size=size).results)
+    monkeypatch.setattr(study_cases, "_design_signal", overdriven)
+    runs = {label: read_results(run_study(study, tmp_path / label, workers=1, progress=False, figures=False,
+                                          chunk_size=size).results)
             for label, size in (("batched", None), ("alone", 1))}
     batched, alone = runs["batched"], runs["alone"]
     assert [r["status"] for r in batched] == ["ok", "failed", "ok", "ok"]
@@ -204,9 +207,9 @@ def test_serial_processes_and_dask_give_the_same_metrics(tmp_path):
     study = st.load_study(write(tmp_path, GRID))
     runs = {}
     for label, kw in (("serial", {"workers": 1}), ("processes", {"workers": 2}), ("dask", {"dask": "local:2"})):
-        run = st.run_study(study, tmp_path / label, progress=False, figures=False, **kw)
+        run = run_study(study, tmp_path / label, progress=False, figures=False, **kw)
         assert run.executor == label and run.computed == 4 and run.failed == 0
-        runs[label] = metrics(st.read_results(run.results))
+        runs[label] = metrics(read_results(run.results))
     assert runs["serial"] == runs["processes"] == runs["dask"]
     assert all(r["status"] == "ok" for r in runs["serial"])
 
@@ -214,19 +217,19 @@ def test_serial_processes_and_dask_give_the_same_metrics(tmp_path):
 def test_resume_after_a_partial_run_computes_only_the_remaining_cases(tmp_path):
     study = st.load_study(write(tmp_path, GRID))
     out = tmp_path / "out"
-    first = st.run_study(study, out, workers=1, progress=False, figures=False, max_cases=3)
+    first = run_study(study, out, workers=1, progress=False, figures=False, max_cases=3)
     assert (first.computed, first.skipped) == (3, 0)
-    done = [r["case_id"] for r in st.read_results(out / "results.csv")]
+    done = [r["case_id"] for r in read_results(out / "results.csv")]
     with open(out / "results.csv", "a") as fh:     # an interruption in the middle of writing a row
         fh.write("deadbeef,3,0.2,inf,o")
-    second = st.run_study(study, out, workers=1, progress=False, figures=True)
+    second = run_study(study, out, workers=1, progress=False, figures=True)
     assert (second.total, second.skipped, second.computed) == (4, 3, 1)
     with open(out / "results.csv", newline="") as fh:
         raw = list(csv.DictReader(fh))
     assert len(raw) == 4 and len({r["case_id"] for r in raw}) == 4
     assert [r["case_id"] for r in raw[:3]] == done
     assert {c.case_id for c in study.cases()} == {r["case_id"] for r in raw}
-    third = st.run_study(study, out, workers=1, progress=False, figures=False)
+    third = run_study(study, out, workers=1, progress=False, figures=False)
     assert (third.skipped, third.computed) == (4, 0)
     assert (out / "study.json").exists() and (out / "figures" / "residual_amplitude.png").exists()
 
@@ -247,12 +250,12 @@ def test_killed_study_resumes_without_recomputing_finished_cases(tmp_path):
         time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    before = st.read_results(results)
+    before = read_results(results)
     assert 2 <= len(before) < 12, "the study finished before it could be killed: make its cases slower"
     study = st.load_study(path)
-    run = st.run_study(study, out, workers=1, progress=False, figures=False)
+    run = run_study(study, out, workers=1, progress=False, figures=False)
     assert (run.skipped, run.computed) == (len(before), 12 - len(before))
-    after = st.read_results(results)
+    after = read_results(results)
     assert len(after) == 12 and all(r["status"] == "ok" for r in after)
     assert {r["case_id"]: r for r in after if r["case_id"] in {b["case_id"] for b in before}} == \
         {b["case_id"]: b for b in before}
@@ -260,31 +263,31 @@ def test_killed_study_resumes_without_recomputing_finished_cases(tmp_path):
 
 def test_results_of_another_study_in_the_same_folder_are_refused(tmp_path):
     out = tmp_path / "out"
-    st.run_study(st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n')), out, workers=1,
-                 progress=False, figures=False)
+    run_study(st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0]\n')), out, workers=1,
+              progress=False, figures=False)
     with pytest.raises(InputError, match="different study"):
-        st.run_study(st.load_study(write(tmp_path, '[sweep.params]\n"hub.mass" = [3.0]\n')), out, workers=1,
-                     progress=False, figures=False)
+        run_study(st.load_study(write(tmp_path, '[sweep.params]\n"hub.mass" = [3.0]\n')), out, workers=1,
+                  progress=False, figures=False)
 
 
 def test_study_json_records_the_code_and_results_of_other_code_are_not_extended(tmp_path):
     study = st.load_study(write(tmp_path, '[sweep.params]\n"arm.EI" = [70.0, 80.0]\n'))
     out = tmp_path / "out"
-    st.run_study(study, out, workers=1, progress=False, figures=False, max_cases=1)
+    run_study(study, out, workers=1, progress=False, figures=False, max_cases=1)
     record = json.loads((out / "study.json").read_text())
-    assert record["code"] == json.loads(json.dumps(st.code_fingerprint()))
+    assert record["code"] == json.loads(json.dumps(code_fingerprint()))
     assert record["code"]["defaults"]["simulate"] == st.SIMULATE_DEFAULTS
     record["code"]["digest"] = "0123456789abcdef"      # as if another version of flexarm had made the first row
     (out / "study.json").write_text(json.dumps(record))
     with pytest.raises(InputError, match="made by other code"):
-        st.run_study(study, out, workers=1, progress=False, figures=False)
+        run_study(study, out, workers=1, progress=False, figures=False)
 
 def test_optimal_task_records_solver_status_and_verification(tmp_path):
     text = '[sweep.params]\n"arm.EI" = [75.0]\n[tasks]\nrun = ["rigid", "optimal"]\n[optimal]\nK = 200\nverify_result = false\n'
     path = tmp_path / "o.toml"
     path.write_text(BASE.replace("time = 1.0", "time = 2.0") + text)
-    run = st.run_study(st.load_study(path), tmp_path / "out", workers=1, progress=False, figures=False)
-    row = st.read_results(run.results)[0]
+    run = run_study(st.load_study(path), tmp_path / "out", workers=1, progress=False, figures=False)
+    row = read_results(run.results)[0]
     assert row["status"] == "ok", row["message"]
     assert row["optimal.status"] == "Solve_Succeeded" and int(row["optimal.iterations"]) > 0
     assert row["optimal.solver"] == "fatrop" and row["optimal.note"] == ""     # no fallback, no refinement
@@ -304,13 +307,13 @@ def test_optimal_task_compiles_from_its_own_case_threshold(tmp_path, monkeypatch
         return study
 
     def mode(study):
-        return st.optimal_compile_mode(study, st.case_scene(study, study.cases()[0]))
+        return study_cases.optimal_compile_mode(study, st.case_scene(study, study.cases()[0]))
 
-    monkeypatch.setattr("model.compiled.compiler", lambda: "cc")
+    monkeypatch.setattr(study_cases, "compiler", lambda: "cc")
     assert mode(study_of(20)) is True
     assert mode(study_of(19)) == "auto"
     assert mode(study_of(20, "payload.mass", 0.0, 0.01)) == "auto"
-    monkeypatch.setattr("model.compiled.compiler", lambda: None)
+    monkeypatch.setattr(study_cases, "compiler", lambda: None)
     assert mode(study_of(20)) == "auto"
 
 
@@ -346,9 +349,9 @@ def test_optimal_cases_run_on_a_local_dask_cluster(tmp_path):
     pytest.importorskip("distributed")
     path = tmp_path / "o.toml"
     path.write_text(OPTIMAL_STUDY)
-    run = st.run_study(st.load_study(path), tmp_path / "out", dask="local:2", progress=False, figures=False)
+    run = run_study(st.load_study(path), tmp_path / "out", dask="local:2", progress=False, figures=False)
     assert (run.executor, run.computed, run.failed) == ("dask", 2, 0)
-    assert_all_ok(st.read_results(run.results), "fatrop")
+    assert_all_ok(read_results(run.results), "fatrop")
 
 
 @pytest.fixture
@@ -397,7 +400,7 @@ def test_optimal_cases_run_on_a_cluster_of_the_dask_commands_with_the_time_cap(t
                               timeout=300)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         assert "2 computed (0 failed)" in proc.stdout and "with dask" in proc.stdout
-        assert_all_ok(st.read_results(out / "results.csv"), solver, note)
+        assert_all_ok(read_results(out / "results.csv"), solver, note)
 
 
 def test_progress_line_shows_done_failures_and_time_left():

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp.study import parse_study, read_results, run_study
+from ocp.study import parse_study
+from ocp.study_results import read_results
+from ocp.study_run import run_study
 
 HERE = Path(__file__).resolve().parent
 DOCS = HERE.parents[1] / "docs" / "studies"
