@@ -261,8 +261,6 @@ def _add_study_parser(subparsers) -> None:
     p.set_defaults(func=_cmd_study)
 
 
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="flexarm", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)

@@ -2,8 +2,8 @@
 simulation on the case's scene, record the metrics as a results.csv row (strings, ``ocp.study_results.csv_value``).
 
 A ``Chunk`` is cases of one model structure (``ocp.study_run.plan_chunks``); ``iter_chunk`` yields its rows, case by
-case or a batch's together (``model.batch``), and is what an executor (``ocp.executors``) runs in its workers:
-this module does not load the figures' matplotlib, which a worker never needs (~0.45 s a worker process).
+case or a batch's together (``model.batch``), and is what an executor (``ocp.executors``) runs in its workers
+(it knows nothing of executors or figures).
 A case's own failure never raises: it is recorded in its row (status "failed", the reason in message).
 """
 
@@ -239,7 +239,6 @@ def _batch_trajectories(study: Study, designs: list[tuple], compiled: bool) -> t
     except Exception:  # noqa: BLE001 (any failure of the batch: isolate the failing case by simulating alone)
         trajectories = [None] * len(designs)
     return trajectories, (time.perf_counter() - start) / len(designs)
-
 
 
 def iter_chunk(study: Study, chunk: Chunk) -> Iterator[dict]:

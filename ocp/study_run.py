@@ -44,7 +44,6 @@ class StudyRun:
                 for k, v in dataclasses.asdict(self).items()}
 
 
-
 def plan_chunks(study: Study, cases: list[Case], workers: int, chunk_size: int | None = None) -> list[Chunk]:
     """Group cases by model structure (``model.dynamics.structure_key``) and cut each group into chunks
     ``Chunk(cases, compiled)``: a chunk runs in one worker, which builds its structure's Functions once. Cases
@@ -70,7 +69,6 @@ def plan_chunks(study: Study, cases: list[Case], workers: int, chunk_size: int |
             size = max(1, min(25, math.ceil(len(group) / (2 * max(1, workers)))))
         chunks += [Chunk(group[i:i + size], compiled and key != "invalid") for i in range(0, len(group), size)]
     return chunks
-
 
 
 def run_study(study: Study, out: str | Path, *, workers: int | None = None, dask: str | None = None,
