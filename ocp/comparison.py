@@ -2,7 +2,7 @@
 
 ``compare_slews(scene, theta_T, T, vmax, imax, result)`` verifies every baseline of ``ocp.baselines.baselines`` on the
 scene and on its high-fidelity version (``ocp.verify.high_fidelity``) and takes the optimal slew's own
-verification from ``result`` (an ``ocp.slew.SlewResult``); ``Comparison.summary()`` is the ``summary.json`` of
+verification from ``result`` (an ``ocp.slew_result.SlewResult``); ``Comparison.summary()`` is the ``summary.json`` of
 ``flexarm slew`` (one entry per design name: ``residual_amplitude`` [m], ``angle_error`` [rad], ``peak_voltage``
 [V], ``peak_current`` [A], ``peak_torque`` [N m], ``within_limits``, ``verified`` and the ``verdict`` on both
 scenes, the high-fidelity figures, a shaped design's tuning, and for the optimal slew its solver figures; and the
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from model.scene import Scene
-from model.simulate import DriveSignal
-from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
+from model.simulate import DriveSignal, write_summary
+from ocp.report import design_figures, plot_comparison, plot_insensitivity
 from ocp.baselines import BASELINES, baselines
-from ocp.slew import SlewResult
+from ocp.slew_result import SlewResult
 from ocp.verify import Insensitivity, Verification, high_fidelity, insensitivity, verify
 
 DESIGNS = BASELINES + ("optimal",)

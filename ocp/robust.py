@@ -62,7 +62,7 @@ def _number(text: str, part: str, field: str) -> float:
 
 def relative_band(nominal: float, rel: float) -> tuple[float, float]:
     """(lo, hi) of a relative band: nominal x (1 -+ rel), or 0..rel (absolute, SI units) where the nominal is 0.
-    The callers check rel (``parse_robust``: 0 < rel < 1; ``ocp.slew.robust_band``: rel > 0)."""
+    The callers check rel (``parse_robust``: 0 < rel < 1; ``ocp.slew_setup.robust_band``: rel > 0)."""
     return (0.0, float(rel)) if nominal == 0 else (nominal * (1 - rel), nominal * (1 + rel))
 
 

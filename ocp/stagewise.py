@@ -10,7 +10,7 @@ Compiling (gcc -O1) takes ~10k instructions of generated code a second here: em-
 Functions of 1 / 2 / 3 modes total 0.11M / 0.23M / 0.69M instructions, 12-26 s / 15-40 s / ~2 min. That is more
 than the solves of one slew save, so ``compiled="auto"`` only uses a library already cached.
 
-Layout (see ``ocp.collocation``): variables ``x = [z_0, w_0, z_1, w_1, ..., z_K]``, constraints
+Layout (see ``ocp.transcription``): variables ``x = [z_0, w_0, z_1, w_1, ..., z_K]``, constraints
 ``g = [g_0, ..., g_{K-1}, g_K]``; stage k's Function ``stage(z_k, w_k, z_{k+1}, P) -> (g_k, L_k)`` and the
 terminal ``terminal(z_K, P) -> (g_K, L_K, ...)``; objective ``f = sum_k L_k + L_K``.
 Requirement checked at build: every stage is LINEAR in z_{k+1} (the continuity rows), so the Hessian of the

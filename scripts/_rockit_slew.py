@@ -1,10 +1,10 @@
 """The optimal slew of ``ocp.slew.optimal_slew`` stated in rockit: the peer of the flexarm transcription.
 
-The same optimal control problem and the same NLP scaling as ``ocp.collocation`` (hold "linear", fixed time,
+The same optimal control problem and the same NLP scaling as ``ocp.transcription`` (hold "linear", fixed time,
 one sample):
 
 * dynamics: the scene's own ``model.ode(x, u, p)`` (``model.dynamics.build_model``) in scaled variables
-  x = S x~ (S = the scales of ``ocp.slew.rigid_reference``: theta by theta_T, q_i by the rigid cycloidal
+  x = S x~ (S = the scales of ``ocp.slew_setup.rigid_reference``: theta by theta_T, q_i by the rigid cycloidal
   design's peak |q_i|, theta_dot by theta_T/T, ..., current by imax) and scaled time tau = t/T in [0, 1]:
   dx~/dtau = T S^-1 ode(S x~, u_scale v~, p);
 * input: the voltage v~ = V/u_scale is a STATE, dv~/dtau = K s~ with the control s~ piecewise constant on
@@ -40,8 +40,10 @@ import rockit
 
 from model.dynamics import build_model
 from model.scene import Scene
-from ocp.collocation import FIXED_TIME_OBJECTIVE_SCALE, IPOPT_OPTIONS, collocation_tables
-from ocp.slew import DEFAULT_WEIGHTS, rigid_reference
+from ocp.collocation import IPOPT_OPTIONS, collocation_tables
+from ocp.slew import DEFAULT_WEIGHTS
+from ocp.slew_setup import rigid_reference
+from ocp.transcription import FIXED_TIME_OBJECTIVE_SCALE, SlewRequest
 
 SOLVERS = ("ipopt", "fatrop")
 
@@ -103,8 +105,8 @@ def rockit_slew(scene: Scene, theta_T: float, T: float, vmax: float, imax: float
         raise ValueError("rockit_slew states the voltage-driven model with the current state (inductance kept)")
     tau_c = collocation_tables(degree, scheme)[0]
     mesh = SimpleNamespace(K=K, d=degree, tau=tau_c, opts=SimpleNamespace(hold="linear"))
-    ref = rigid_reference((model,), theta_T, T, mesh, vmax, imax)
-    xs, us, iscale, E_ref = ref["xscale"], ref["u_scale"], ref["i_scale"], ref["E_ref"]
+    ref = rigid_reference((model,), SlewRequest(T, theta_T, vmax, imax), mesh)
+    xs, us, iscale, E_ref = ref.scaling.xscale, ref.scaling.u_scale, ref.scaling.i_scale, ref.scaling.E_ref
     w = DEFAULT_WEIGHTS
     h = 1.0 / K
     p = ca.DM(model.p)
@@ -138,10 +140,10 @@ def rockit_slew(scene: Scene, theta_T: float, T: float, vmax: float, imax: float
     # the boundary values as flexarm clips its guess to the bounds)
     tk = np.linspace(0.0, 1.0, K + 1)
     tc = ((np.arange(K)[:, None] + tau_c[None, :]) * h).ravel()
-    xk, xc = ref["xk"][0].copy(), ref["xc"][0].reshape(K * degree, -1)
+    xk, xc = ref.xk[0].copy(), ref.xc[0].reshape(K * degree, -1)
     xk[0] = 0.0
     xk[-1, [i_th, i_thd, i_cur]] = [1.0, 0.0, 0.0]
-    u = ref["u"]
+    u = ref.u
     vk = np.clip(u, -ulim, ulim)
     vk[0] = vk[-1] = 0.0
     vc = (vk[:-1, None] + tau_c[None, :] * np.diff(vk)[:, None]).ravel()

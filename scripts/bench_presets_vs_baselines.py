@@ -28,7 +28,8 @@ import casadi
 
 from model.scene import load_scene
 from ocp.baselines import BASELINES, baselines
-from ocp.slew import DEFAULT_WEIGHTS, DEGREES, MAX_K, optimal_slew
+from ocp.collocation import DEGREES, MAX_K
+from ocp.slew import DEFAULT_WEIGHTS, optimal_slew
 from ocp.verify import high_fidelity, verify
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -24,7 +24,8 @@ from pathlib import Path
 from model.scene import load_scene
 from ocp.comparison import compare_slews
 from ocp.baselines import baselines
-from ocp.slew import BAND_POINTS, minimum_time_slew, optimal_slew, rigid_minimum_time
+from ocp.slew import minimum_time_slew, optimal_slew, rigid_minimum_time
+from ocp.slew_result import BAND_POINTS
 from ocp.verify import high_fidelity, verify, verify_band
 
 EM_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)

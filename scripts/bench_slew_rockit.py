@@ -50,7 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _rockit_slew import rockit_slew  # noqa: E402
 from model.dynamics import build_model  # noqa: E402
 from model.scene import load_scene  # noqa: E402
-from ocp.collocation import Options, transcribe  # noqa: E402
+from ocp.transcription import Options, transcribe  # noqa: E402
 from ocp.slew import optimal_slew  # noqa: E402
 
 ROCKIT = version("rockit-meco")   # rockit.__version__ is stale (0.2.2) in the 0.6.7 wheel

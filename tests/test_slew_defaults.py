@@ -1,4 +1,4 @@
-"""The input regularisation of the slew NLP (ocp.collocation) and the defaults of ocp.slew that use it.
+"""The input regularisation of the slew NLP (ocp.transcription) and the defaults of ocp.slew that use it.
 
 The kink penalty sum_k (s~_k - s~_{k-1})^2 / h^3 is the discrete int_0^1 (d^2u~/dtau^2)^2 dtau of the
 piecewise-linear input, the kinks at tau = 0 (from rest) and tau = 1 (to the zero input after T) included; the
@@ -13,7 +13,7 @@ import pytest
 
 from model.dynamics import build_model
 from model.scene import load_scene
-from ocp.collocation import Options, transcribe
+from ocp.transcription import Options, Scaling, SlewRequest, transcribe
 from ocp.slew import DEFAULT_WEIGHTS
 
 
@@ -26,12 +26,12 @@ def _regularisation(hold: str, K: int, u_of_tau, weights: dict) -> float:
     u = u_of_tau(tau) if hold == "linear" else u_of_tau((tau[:-1] + tau[1:]) / 2)
     v = tr.pack_guess(np.zeros((1, K + 1, tr.nx)), np.zeros((1, K, tr.d, tr.nx)), u)
     w = {"vib": 0.0, "smooth": 0.0, "copper": 0.0, "time": 0.0, "kink": 0.0, **weights}
-    P = tr.parameters(1.0, 1.0, [model.p], np.ones(tr.nx), 1.0, 1.0, 1.0, w)
+    P = tr.parameters(SlewRequest(T=1.0, theta_T=1.0), Scaling(np.ones(tr.nx), 1.0, 1.0, 1.0), [model.p], w)
     n = tr.nz + tr.nw
     total = sum(float(tr.stage(v[k * n:k * n + tr.nz], v[k * n + tr.nz:(k + 1) * n],
                                v[(k + 1) * n:(k + 1) * n + tr.nz], P)[1]) for k in range(K))
     total += float(tr.terminal(v[K * n:], P)[1])
-    return total / P[-1]
+    return total / tr.objective_scale
 
 
 def _bump(tau):

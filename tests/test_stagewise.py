@@ -12,7 +12,7 @@ import casadi as ca
 from model.compiled import compiler
 from model.dynamics import build_model
 from model.scene import load_scene
-from ocp.collocation import Options, Transcription
+from ocp.transcription import Options, Transcription
 
 RTOL = 1e-9
 
