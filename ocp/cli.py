@@ -8,7 +8,6 @@ drive or the hub torque [N m] of a torque drive; ``--imax`` [A] exists for a vol
 has no motor circuit in its model), and an angle drive takes no limit.
 """
 
-
 from __future__ import annotations
 
 import argparse
