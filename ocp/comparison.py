@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from model.scene import Scene
-from model.simulate import DriveSignal, write_summary
-from ocp.report import design_figures, plot_comparison, plot_insensitivity
+from model.simulate import DriveSignal
+from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.baselines import BASELINES, baselines
 from ocp.slew_result import SlewResult
 from ocp.verify import Insensitivity, Verification, high_fidelity, insensitivity, verify
