@@ -55,7 +55,7 @@ from model.dynamics import build_model
 from model.errors import InputError, SceneError
 from model.scene import Scene
 from model.simulate import DRIVE_COLUMNS, DriveSignal, Trajectory, simulate
-from ocp.verify import peak_frequency, spectrum
+from ocp.spectra import peak_frequency, spectrum
 
 FITTABLE = ("arm.EI", "root.K_e", "hub.extra_inertia", "payload.mass", "payload.inertia", "motor.R_a",
             "motor.K_m", "motor.K_b", "motor.B", "model.damping")

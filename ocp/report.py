@@ -2,7 +2,7 @@
 
 ``design_figures(out_dir, signal, runs, T)`` draws, for one or more labelled runs (``ocp.verify.Verification``)
 of the same drive ``signal``: the input, hub angle, hub velocity, tip deflection, armature current, and the
-amplitude spectra (``ocp.verify.spectrum``) of the tip deflection and of the current over the residual window
+amplitude spectra (``ocp.spectra.spectrum``) of the tip deflection and of the current over the residual window
 [T, 2T] with each run's dominant residual frequency marked. ``study_figures(folder, study, rows)`` draws a
 parameter study's metrics (``ocp.study``, the rows of its results.csv) against its swept parameters.
 """
@@ -22,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 from model.simulate import DriveSignal  # noqa: E402
 from ocp.study import Study  # noqa: E402
 from ocp.study_results import csv_value  # noqa: E402
-from ocp.verify import spectrum  # noqa: E402
+from ocp.spectra import spectrum  # noqa: E402
 
 UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current": "A", "voltage": "V",
          "torque": "N m", "theta_ddot": "rad/s^2"}

@@ -24,7 +24,8 @@ if str(ROOT) not in sys.path:          # runnable from the repo root without ins
 from model.analysis import coupled_frequencies, hub_locked_frequencies  # noqa: E402
 from model.dynamics import build_model  # noqa: E402
 from ocp.report import write_summary  # noqa: E402
-from ocp.verify import Verification, spectrum, verify  # noqa: E402
+from ocp.spectra import spectrum  # noqa: E402
+from ocp.verify import Verification, verify  # noqa: E402
 
 OUT = ROOT / "docs" / "figures" / "reproduction"
 DPI = 110
@@ -56,7 +57,7 @@ def _has(traj, name: str) -> bool:
 
 
 def spectral_peak(v: Verification, name: str, f_mark: float | None) -> float | None:
-    """Amplitude of ``name``'s spectrum over [T, 2T] at the marked frequency (ocp.verify.spectrum), or None."""
+    """Amplitude of ``name``'s spectrum over [T, 2T] at the marked frequency (ocp.spectra.spectrum), or None."""
     if f_mark is None or not _has(v.trajectory, name):
         return None
     w = _window(v.trajectory, v.T)
@@ -152,7 +153,7 @@ def plot_input(ax, signal, T: float, name: str, **style):
 
 
 def plot_spectra(axes, names, runs: dict, styles: dict, f_max: float | None = None):
-    """Amplitude spectra over [T, 2T] (ocp.verify.spectrum) of ``names`` per run, the dominant residual
+    """Amplitude spectra over [T, 2T] (ocp.spectra.spectrum) of ``names`` per run, the dominant residual
     frequency of each run marked by a vertical line and written in the legend."""
     keys = {"tip_deflection": "residual_frequency_hz", "current": "current_residual_frequency_hz"}
     top = 0.0

@@ -23,7 +23,7 @@ import _repro_common as rc
 from model.scene import load_scene
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
-from ocp.verify import dominant_frequency
+from ocp.spectra import dominant_frequency
 
 THETA_T, T = math.pi / 4, 4.0
 MODES = (1, 3)

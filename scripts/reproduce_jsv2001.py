@@ -20,7 +20,8 @@ import _repro_common as rc
 from model.scene import load_scene
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
-from ocp.verify import dominant_frequency, verify, zero_crossing_frequency
+from ocp.spectra import dominant_frequency, zero_crossing_frequency
+from ocp.verify import verify
 
 THETA_T, T = math.pi / 6, 2.0
 ARMS = ("jsv-1m", "jsv-3m")

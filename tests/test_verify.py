@@ -11,7 +11,8 @@ from model.scene import load_scene
 from model.simulate import Trajectory
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
-from ocp.verify import residual_metrics, spectrum, verify, zero_crossing_frequency
+from ocp.spectra import spectrum, zero_crossing_frequency
+from ocp.verify import residual_metrics, verify
 
 T, THETA_T = 4.0, math.pi / 4
 
