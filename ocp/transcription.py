@@ -388,7 +388,9 @@ class Transcription:
                "thd_max": inf if request.thd_max is None else request.thd_max / request.thd_scale,
                "tip_max": inf if request.tip_max is None else request.tip_max / request.tip_scale}
         span = {EQ: (0.0, 0.0), NONNEG: (0.0, inf), **{name: (-v, v) for name, v in lim.items()}}
-        spans = np.array([span[kind] for kind in self.stage_kinds * K + self.term_kinds], float)
+        stage, term = (np.array([span[kind] for kind in kinds], float).reshape(-1, 2)
+                       for kinds in (self.stage_kinds, self.term_kinds))
+        spans = np.vstack([np.tile(stage, (K, 1)), term])
         return lbx, ubx, spans[:, 0].copy(), spans[:, 1].copy()
 
     def pack_guess(self, x_knots, x_colloc, u_knots, T_guess=1.0, eta=1.0) -> np.ndarray:
