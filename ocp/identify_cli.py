@@ -11,7 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from model.scene import load_scene, scene_to_toml  # noqa: E402
-from ocp.identify import DEFAULT_FIT_MODES, FITTABLE, Identification, Measurements, identify  # noqa: E402
+from ocp.identify import DEFAULT_FIT_MODES, Identification, identify  # noqa: E402
+from ocp.identify_fields import FITTABLE  # noqa: E402
+from ocp.measurements import Measurements  # noqa: E402
 from ocp.report import UNITS, write_summary  # noqa: E402
 
 

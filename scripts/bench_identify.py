@@ -28,8 +28,9 @@ import numpy as np
 from model.analysis import coupled_frequencies
 from model.dynamics import build_model
 from model.scene import load_scene
-from ocp.identify import Measurements, identify, simulated_measurements
+from ocp.identify import identify
 from ocp.inverse import rigid_design
+from ocp.measurements import Measurements, simulated_measurements
 from ocp.profiles import make_profile
 from ocp.verify import high_fidelity, verify
 

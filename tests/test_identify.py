@@ -11,8 +11,9 @@ from model.analysis import coupled_frequencies
 from model.dynamics import build_model
 from model.scene import load_scene, scene_to_toml
 from ocp.cli import main
-from ocp.identify import Measurements, identify, noise_estimate, simulated_measurements
+from ocp.identify import identify
 from ocp.inverse import rigid_design
+from ocp.measurements import Measurements, noise_estimate, simulated_measurements
 from ocp.profiles import make_profile
 from ocp.verify import high_fidelity
 
