@@ -73,18 +73,20 @@ def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: b
 
     # no "cse" option: on a 3-mode stage it took 6 of the build's 7 s and changed neither solve nor compile time
     fns = (ca.Function("stage_val", [z, w, zn, P], [g, L]),
-           ca.Function("stage_jac", [z, w, zn, P], [g, L, _nonzeros(J_zw), _nonzeros(J_zn), ca.gradient(L, zw)]),
+           ca.Function("stage_jac", [z, w, zn, P], [g, _nonzeros(J_zw), _nonzeros(J_zn)]),
+           ca.Function("stage_grad", [z, w, zn, P], [L, ca.gradient(L, zw)]),
            ca.Function("stage_lag", [z, w, zn, P, lam, sigma],
                        [g, L, ca.gradient(lag, zw), ca.gradient(lag, zn), ca.gradient(lag, P), _nonzeros(H)]),
            ca.Function("term_val", [z, P], [gK, LK]),
-           ca.Function("term_jac", [z, P], [gK, LK, _nonzeros(JK), ca.gradient(LK, z)]),
+           ca.Function("term_jac", [z, P], [gK, _nonzeros(JK)]),
+           ca.Function("term_grad", [z, P], [LK, ca.gradient(LK, z)]),
            ca.Function("term_lag", [z, P, lamK, sigma],
                        [gK, LK, ca.gradient(lagK, z), ca.gradient(lagK, P), _nonzeros(HK)]))
     if compiled == "auto":      # compiling costs more than the solves of one slew save: only use a cached library
         compiled = compiler() is not None and library_path(fns, flags).exists()
     if compiled:
         fns = compiled_functions(fns, flags)
-    f_val, f_jac, f_lag, t_val, t_jac, t_lag = fns
+    f_val, f_jac, f_grad, f_lag, t_val, t_jac, t_grad, t_lag = fns
 
     n_stage = nz + nw
     n_var, n_con = K * n_stage + nz, K * ng + ngK
@@ -102,13 +104,17 @@ def stagewise_nlp(stage: ca.Function, terminal: ca.Function, K: int, compiled: b
     nlp = {"x": X, "p": Pm, "f": ca.sum2(Ls) + LKv, "g": ca.vertcat(ca.vec(G), GK)}
 
     # constraint Jacobian: stage k's rows k*ng.., columns k*n_stage.. (z_k, w_k) and (k+1)*n_stage.. (z_{k+1})
-    G1, L1, Vzw, Vzn, GL = f_jac.map(K)(Z, Wc, Zn, Pk)
-    GK1, LK1, VK, GLK = t_jac(zK, Pm)
+    G1, Vzw, Vzn = f_jac.map(K)(Z, Wc, Zn, Pk)
+    GK1, VK = t_jac(zK, Pm)
     (rzw, czw), (rzn, czn), (rK, cK) = _pattern(J_zw), _pattern(J_zn), _pattern(JK)
     rows = np.r_[np.hstack([k * ng + rzw, k * ng + rzn]).ravel(), K * ng + rK]
     cols = np.r_[np.hstack([k * n_stage + czw, (k + 1) * n_stage + czn]).ravel(), K * n_stage + cK]
     jac = _assemble(n_con, n_var, rows, cols, ca.vertcat(ca.vec(ca.vertcat(Vzw, Vzn)), VK))
     g1 = ca.vertcat(ca.vec(G1), GK1)
+    # the objective's gradient by its own Functions: with the constraint Jacobian's, every gradient evaluation
+    # cost a Jacobian (a robust 11-sample slew: 14.7 of Ipopt's 76 s)
+    L1, GL = f_grad.map(K)(Z, Wc, Zn, Pk)
+    LK1, GLK = t_grad(zK, Pm)
     grad_f = ca.vertcat(ca.vec(GL), GLK)
 
     # Lagrangian: its gradient in x (z_{k+1} collects stage k's continuity term and stage k+1's own) and p,
