@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from model.motor import resistive_coefficients
 from model.errors import InputError, SceneError
 from model.scene import Scene
 
@@ -96,7 +97,8 @@ def _zero_scale(scene: Scene, name: str) -> float:
     m_A, l = scene.arm.mass, scene.arm.length
     mot = scene.motor
     return {"payload.mass": m_A, "payload.inertia": m_A * l**2, "hub.extra_inertia": scene.inertia_total,
-            "motor.B": max(mot.torque_constant * mot.emf_constant / mot.R_a, 1e-6), "model.damping": 0.01}[name]
+            "motor.B": max(resistive_coefficients(mot.R_a, mot.torque_constant, mot.emf_constant)[1], 1e-6),
+            "model.damping": 0.01}[name]
 
 
 def _default_bounds(value: float, scale: float) -> tuple[float, float]:

@@ -66,6 +66,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from model import motor
 from model.dynamics import PARAM_NAMES, Model, structure_key
 from model.errors import InputError
 
@@ -316,9 +317,11 @@ class Transcription:
         P = dict(zip(PARAM_NAMES, ca.vertsplit(p)))
         integral = T_eff * us * z[self.i_int]                  # int u dt [V s or N m s]
         th = self.state_names.index("theta")
-        if self.voltage:
-            k_t, k_e = P["gear_ratio"] * P["efficiency"] * P["K_m"], P["gear_ratio"] * P["K_b"]
-            return (k_t * integral / (P["R_a"] * P["B"] + k_t * k_e) - theta_T) / xs[th]
+        if self.voltage:      # the hub torque k_t i = g V - c theta_dot integrates to g int V dt - c theta
+            g, c = motor.resistive_coefficients(P["R_a"], motor.torque_constant(P["K_m"], P["gear_ratio"],
+                                                                                P["efficiency"]),
+                                                motor.emf_constant(P["K_b"], P["gear_ratio"]))
+            return (g * integral / (P["B"] + c) - theta_T) / xs[th]
         return (integral - theta_T * P["B"]) / (us * T_eff)
 
     # ---- numbers of one request -----------------------------------------------------------------------
