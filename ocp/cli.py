@@ -27,6 +27,7 @@ from model.fidelity import resolve_fidelity
 from model.simulate import DriveSignal, simulate
 from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
                              LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
+from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
 from ocp.comparison import INSENSITIVITY_POINTS, compare_slews
 from ocp.identify_cli import add_identify_parser
 from ocp.inverse import enforce_limits, rigid_design
@@ -316,8 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
     sl.add_argument("--scheme", choices=("legendre", "radau"), default="legendre",
                     help="collocation points (default legendre)")
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")
-    sl.add_argument("--solver", choices=("fatrop", "ipopt"), default="fatrop",
-                    help="NLP solver (default fatrop; Ipopt takes over when fatrop fails or passes 300 s)")
+    sl.add_argument("--solver", choices=SOLVERS, default="auto",
+                    help=f"NLP solver (default auto: fatrop up to {FATROP_MAX_VARIABLES} NLP variables, Ipopt "
+                         "above; Ipopt takes over when fatrop fails or passes 300 s)")
     sl.add_argument("--compile", choices=("auto", "yes", "no"), default="auto",
                     help="compile the NLP's derivatives to C: yes (once per model structure, cached; then solves "
                          "are ~5x faster), no, or auto (when cached or quick to compile; default)")

@@ -125,6 +125,22 @@ pivoting for stability solves every case of scripts/bench_solvers_presets.py in 
 FATROP_OPTIONS = {"print_level": 0, "tol": 1e-8, "max_iter": 500}
 """fatrop's options for the slew NLP."""
 
+SOLVERS = ("auto", "fatrop", "ipopt")
+FATROP_MAX_VARIABLES = 6000
+"""``solver="auto"`` takes fatrop for an NLP of at most this many variables, Ipopt above. Setting up CasADi's
+fatrop interface (its block-sparsity bookkeeping) grows as ~n^2.3 with the n variables, ~0.3 s at 3,000 and 33 s
+at 23,000 (the default scene's degree-5, K = 400 slew, where the solve itself takes 8 s), while Ipopt sets up in
+milliseconds and its iterations cost the same as fatrop's on these NLPs (``scripts/bench_solver_setup.py``)."""
+
+
+def resolved_solver(solver: str, n_variables: int) -> str:
+    """The NLP solver ("fatrop" or "ipopt") that ``solver`` (one of SOLVERS) means for ``n_variables``."""
+    if solver not in SOLVERS:
+        raise InputError(f"solver = {solver!r}: must be one of {SOLVERS}")
+    if solver == "auto":
+        return "fatrop" if n_variables <= FATROP_MAX_VARIABLES else "ipopt"
+    return solver
+
 
 @dataclass(frozen=True, eq=False)
 class CollocationSolution:
@@ -217,7 +233,8 @@ def solve(tr, request, scaling, ps, guess: np.ndarray, weights: dict | None = No
     (``SlewRequest``) with ``scaling`` (``Scaling``), ``ps`` one parameter vector per sample, ``guess`` from
     ``tr.pack_guess`` and the objective ``weights``; returns its ``CollocationSolution``.
 
-    ``solver``: "ipopt" or "fatrop" (``solver_options`` over IPOPT_OPTIONS / FATROP_OPTIONS); fatrop with
+    ``solver``: one of SOLVERS ("auto": ``resolved_solver``; ``solver_options`` over IPOPT_OPTIONS /
+    FATROP_OPTIONS, for a named solver only); fatrop with
     ``time_cap`` [s] runs in a forked process that is stopped at the cap; when fatrop fails, is stopped or its
     process dies, Ipopt solves from the same guess (the solution's ``note`` says which).
     Raises NLPInfeasible when the solver found the NLP infeasible, SolverFailed on any other return than full
@@ -228,6 +245,9 @@ def solve(tr, request, scaling, ps, guess: np.ndarray, weights: dict | None = No
     lbx, ubx, lbg, ubg = tr.bounds(request, scaling)
     args = dict(x0=np.clip(guess, lbx, ubx), p=P, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     note = ""
+    if solver == "auto" and solver_options:
+        raise InputError("solver_options are for a named solver (fatrop or ipopt), not solver = 'auto'")
+    solver = resolved_solver(solver, tr.n_var)
     start = time.perf_counter()
     if solver == "fatrop":
         fatrop = tr.solver("fatrop", _options("fatrop", solver_options))

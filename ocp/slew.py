@@ -104,7 +104,7 @@ class _Refined:
 
 def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = None, imax: float | None = None,
                  *, K: int | None = None, degree: int | None = None, scheme: str = "legendre",
-                 hold: str = "linear", solver: str = "fatrop", weights: dict | None = None,
+                 hold: str = "linear", solver: str = "auto", weights: dict | None = None,
                  electrical: str = "auto", robust: dict | None = None, worst_case: bool = True,
                  theta_dot_max: float | None = None, tip_max: float | None = None, verify_result: bool = True,
                  refine: bool = True, max_K: int = MAX_K, fatrop_time_cap: float | None = 300.0,
@@ -144,7 +144,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     slew = _Slew(scene, tuple(sample_scenes(opt_scene, band)),
                  SlewRequest(T, theta_T, vmax, imax, theta_dot_max, tip_max), electrical, scheme, hold, worst_case,
                  compiled, {**DEFAULT_WEIGHTS, **(weights or {})}, solver, solver_options,
-                 fatrop_time_cap if solver == "fatrop" else None, raise_infeasible)
+                 fatrop_time_cap, raise_infeasible)
     done = _refined_solve(slew, refinement_meshes(K, degree, max_K), verify_result and refine, max_K)
     sol = done.solution
     res = SlewResult(scene, theta_T, T, sol.signal, sol.solver, sol.status, sol.iterations, sol.solve_time_s,
@@ -279,7 +279,7 @@ def _rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int) -> flo
 
 def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None = None, degree: int = 3,
                       scheme: str = "legendre", electrical: str = "auto", zero_vibration: bool = True,
-                      T_guess: float | None = None, solver: str = "fatrop", robust: dict | None = None,
+                      T_guess: float | None = None, solver: str = "auto", robust: dict | None = None,
                       compiled: bool | str = "auto") -> MinimumTime:
     """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
     vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: ``default_intervals`` at the

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from model.errors import SolverFailed
+from model.errors import InputError, SolverFailed
 from model.scene import load_scene
-from ocp.collocation import collocation_tables
+from ocp.collocation import FATROP_MAX_VARIABLES, collocation_tables, resolved_solver
 from ocp.slew import optimal_slew
 
 THETA_T, T = math.pi / 4, 2.2
@@ -90,6 +90,23 @@ def test_failed_fatrop_falls_back_to_ipopt_and_says_so():
     res = optimal_slew(scene, THETA_T, T, K=20, solver="fatrop", solver_options={"max_iter": 1},
                        verify_result=False)
     assert res.solver == "ipopt" and "fatrop failed" in res.note
+
+
+def test_the_automatic_solver_is_fatrop_for_a_small_nlp_and_ipopt_for_a_large_one():
+    """fatrop's CasADi interface takes ~n^2.3 to set up: "auto" hands a large NLP to Ipopt. The em-Ke0.2 1-mode
+    NLP has 24 variables an interval: 407 at K = 20, about 7,200 at K = 300 (the threshold lies between)."""
+    assert resolved_solver("auto", FATROP_MAX_VARIABLES) == "fatrop"
+    assert resolved_solver("auto", FATROP_MAX_VARIABLES + 1) == "ipopt"
+    assert resolved_solver("fatrop", 10**6) == "fatrop" and resolved_solver("ipopt", 10) == "ipopt"
+    scene = load_scene("em-Ke0.2").with_model(modes=1)
+    small = optimal_slew(scene, THETA_T, T, K=20, verify_result=False, refine=False)
+    large = optimal_slew(scene, THETA_T, T, K=300, verify_result=False, refine=False)
+    assert (small.solver, large.solver) == ("fatrop", "ipopt")
+    assert small.collocation.w_opt.size <= FATROP_MAX_VARIABLES < large.collocation.w_opt.size
+    with pytest.raises(InputError, match="solver = 'snopt'"):
+        resolved_solver("snopt", 10)
+    with pytest.raises(InputError, match="named solver"):
+        optimal_slew(scene, THETA_T, T, K=20, solver_options={"max_iter": 1}, verify_result=False)
 
 
 def test_zoh_hold_exports_a_zoh_signal():

@@ -66,7 +66,7 @@ SLEW = {
     "--degree": (NOT_INTEGERS[:6] + ("0", "6", "9", "-1", "3.0"), ("1", "2", "3", "4", "5")),
     "--scheme": (("gauss", "", "LEGENDRE", "radau2"), ("legendre", "radau")),
     "--hold": (("cubic", "ZOH", ""), ("linear", "zoh")),
-    "--solver": (("snopt", "", "Ipopt"), ("fatrop", "ipopt")),
+    "--solver": (("snopt", "", "Ipopt", "AUTO"), ("auto", "fatrop", "ipopt")),
     "--compile": (("maybe", "", "true"), ("auto", "yes", "no")),
     "--robust": (("foo=0.1", "arm.E=0.1", "drive.kind=0.1", "EI=abc", "EI=nan", "EI=inf", "EI=0", "EI=1", "EI=-0.2",
                   "EI=1.2:0.8", "EI=0:1", "EI=0.5:1e30", "", "EI", "=0.1", "EI=", "EI=0.1,,rho=0.1",
