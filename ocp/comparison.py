@@ -18,12 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from model.dynamics import build_model
 from model.scene import Scene
 from model.simulate import DriveSignal
-from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.baselines import BASELINES, baselines
+from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.slew_result import SlewResult
-from ocp.verify import Insensitivity, Verification, high_fidelity, insensitivity, verify
+from ocp.verify import Insensitivity, Verification, compile_mode, high_fidelity, insensitivity, verify
 
 DESIGNS = BASELINES + ("optimal",)
 INSENSITIVITY_POINTS = 11
@@ -182,10 +183,12 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     hifi = high_fidelity(scene)
     vmax, imax = result.vmax, result.imax
     designs = {}
-    for name, b in baselines(scene, theta_T, T, vmax, imax).items():
+    shaped = baselines(scene, theta_T, T, vmax, imax)
+    compiled = compile_mode(build_model(scene), (len(shaped) + 1) * (1 + insensitivity_points))
+    for name, b in shaped.items():
         log.info(f"verifying the {name} design on the scene and on the high-fidelity scene")
         known = result.rigid_verification if name == "rigid" and _same_signal(result.rigid_signal, b.signal) else {}
-        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T),
+        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled),
                 "high_fidelity": known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)}
         designs[name] = Design(name, b.signal, runs["same"], runs["high_fidelity"],
                                {k: v.verdict(vmax, imax) for k, v in runs.items()}, b.tuning)

@@ -14,9 +14,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from model import motor
+from model.batch import BATCH_SIZE, simulate_batch
+from model.compiled import compiler
+from model.dynamics import Model, build_model, structure_key
 from model.errors import InputError, SimulationFailed
-from model.scene import Scene
-from model.simulate import DriveSignal, Trajectory, simulate
+from model.scene import MAX_MODES, Scene
+from model.simulate import AUTO_COMPILE_INSTRUCTIONS, DriveSignal, Trajectory, simulate
 from ocp.spectra import NEGLIGIBLE, dominant_frequency, zero_crossing_frequency
 
 
@@ -282,7 +285,6 @@ def high_fidelity(scene: Scene, extra_modes: int = 3) -> Scene:
     (a rigid scene is returned unchanged)."""
     if scene.model.rigid:
         return scene
-    from model.scene import MAX_MODES
     return dataclasses.replace(scene.with_model(modes=min(scene.model.modes + extra_modes, MAX_MODES),
                                                 shortening="exact", linearized=False),
                                name=f"{scene.name}-hifi")
@@ -354,6 +356,21 @@ def band_points(scene: Scene, band: dict, points: int = 41, random_points: int =
     return np.array(rows).reshape(-1, len(names))
 
 
+COMPILE_MIN_RUNS = 8
+"""A job that simulates one model structure at least this often compiles its right-hand side with its Jacobian
+(``model.compiled``, cached on disk; the default scene's 3-mode ode compiles in ~4 s and then runs 3.7x faster)
+when it is small enough to compile so (``model.simulate.AUTO_COMPILE_INSTRUCTIONS``; a larger one is compiled
+alone by ``compiled="auto"``). ``scripts/bench_main_job.py`` measures the effect on ``flexarm slew``."""
+
+
+def compile_mode(model: Model, runs: int) -> bool | str:
+    """``simulate``'s ``compiled`` for a job of ``runs`` simulations of ``model``'s structure: True from
+    COMPILE_MIN_RUNS on (a C compiler and a right-hand side of at most AUTO_COMPILE_INSTRUCTIONS), else "auto"."""
+    if runs >= COMPILE_MIN_RUNS and compiler() is not None and model.ode.n_instructions() <= AUTO_COMPILE_INSTRUCTIONS:
+        return True
+    return "auto"
+
+
 def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, points: int = 41,
                 random_points: int = 0, high_fidelity_check: bool = False, seed: int = 0,
                 rtol: float = 1e-8, atol: float = 1e-10) -> BandCheck:
@@ -361,9 +378,7 @@ def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, ban
     scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does. Points that share a model
     structure (a band of EI, hub inertia or motor constants: parameters of one built model) are integrated as one
     stacked system (``model.batch``, up to BATCH_SIZE a batch; a case's error is of the order of its own run's,
-    and a failing batch is simulated point by point)."""
-    from model.batch import BATCH_SIZE, simulate_batch
-    from model.dynamics import build_model, structure_key
+    and a failing batch is simulated point by point), compiled as ``compile_mode`` says for the group's size."""
     values = band_points(scene, band, points, random_points, seed)
     scenes = []
     for row in values:
@@ -378,15 +393,16 @@ def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, ban
         groups.setdefault(structure_key(s), []).append(k)
     residual = np.full(len(scenes), np.nan)
     for members in groups.values():
+        compiled = compile_mode(build_model(scenes[members[0]]), len(members))
         for start in range(0, len(members), BATCH_SIZE):
             chunk = members[start:start + BATCH_SIZE]
             try:
                 if len(chunk) < 2 or signal.hold != "linear":
                     raise SimulationFailed("simulated alone")
                 trajs = simulate_batch([build_model(scenes[k]) for k in chunk], [signal] * len(chunk), t_end,
-                                       t_out=t_out, rtol=rtol, atol=atol)
+                                       t_out=t_out, rtol=rtol, atol=atol, compiled=compiled is True)
             except SimulationFailed:
-                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol, compiled="auto")
+                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol, compiled=compiled)
                          for k in chunk]
             for k, traj in zip(chunk, trajs):
                 residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
