@@ -15,7 +15,8 @@ from .slew_result import SlewResult
 from .study import load_study
 from .study_results import read_results
 from .study_run import run_study
-from .verify import Verification, high_fidelity, insensitivity, verify, verify_band
+from .bands import insensitivity, verify_band
+from .verify import Verification, high_fidelity, verify
 
 __all__ = ["make_profile", "PROFILE_KINDS", "rigid_design", "shortest_feasible_time", "make_shaper",
            "shaped_profile", "SHAPERS", "baselines", "BASELINES", "verify", "Verification", "high_fidelity",

@@ -21,10 +21,11 @@ import numpy as np
 from model.dynamics import build_model
 from model.scene import Scene
 from model.simulate import DriveSignal
+from ocp.bands import Insensitivity, compile_mode, insensitivity
 from ocp.baselines import BASELINES, baselines
 from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.slew_result import SlewResult
-from ocp.verify import Insensitivity, Verification, compile_mode, high_fidelity, insensitivity, verify
+from ocp.verify import Verification, high_fidelity, verify
 
 DESIGNS = BASELINES + ("optimal",)
 INSENSITIVITY_POINTS = 11
@@ -179,7 +180,7 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
                   insensitivity_points: int = INSENSITIVITY_POINTS) -> Comparison:
     """Verify the baselines of the request and collect them with the (already verified) optimal ``result``;
     with ``insensitivity_points`` > 0 also every design's residual over the robust band's first field (default:
-    EI over the first frequency +-20 %, ``ocp.verify.insensitivity``) at that many values."""
+    EI over the first frequency +-20 %, ``ocp.bands.insensitivity``) at that many values."""
     hifi = high_fidelity(scene)
     vmax, imax = result.vmax, result.imax
     designs = {}

@@ -111,7 +111,7 @@ def design_figures(out_dir: str | Path, signal: DriveSignal, runs: dict, T: floa
 
 def plot_insensitivity(path: Path, curve) -> Path:
     """Residual amplitude [m] (log) against the uncertain field's factor for every design of ``curve``
-    (``ocp.verify.Insensitivity``), with the level line (5 % of the yardstick) and the nominal marked."""
+    (``ocp.bands.Insensitivity``), with the level line (5 % of the yardstick) and the nominal marked."""
     fig, ax = _axes(f"insensitivity to {curve.field}", f"{curve.field} / nominal", "residual amplitude [m]")
     for name, r in curve.residual.items():
         ax.semilogy(curve.factors, np.maximum(r, 1e-300), "-" if name == "optimal" else "--", lw=2 if name ==

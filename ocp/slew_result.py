@@ -11,10 +11,11 @@ import numpy as np
 
 from model.scene import Scene
 from model.simulate import DriveSignal
+from ocp.bands import verify_band
 from ocp.collocation import CollocationSolution
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
-from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify, verify_band
+from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify
 
 log = logging.getLogger(__name__)
 """Progress of the verification (INFO): ``flexarm slew`` shows it on stderr with the elapsed time."""

@@ -3,7 +3,7 @@
 This module knows nothing of how a signal was designed (rigid inverse dynamics, shaping, optimisation): it takes
 a scene, a sampled ``DriveSignal``, the slew time ``T`` [s] and the target angle ``theta_T`` [rad], simulates over
 [0, 2T] (or ``t_end``) and measures the result. The residual window is [T, 2T]; its frequencies are
-``ocp.spectra``'s.
+``ocp.spectra``'s; the checks over a band of parameters are ``ocp.bands``'.
 """
 
 from __future__ import annotations
@@ -14,12 +14,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from model import motor
-from model.batch import BATCH_SIZE, simulate_batch
-from model.compiled import compiler
-from model.dynamics import Model, build_model, structure_key
 from model.errors import InputError, SimulationFailed
 from model.scene import MAX_MODES, Scene
-from model.simulate import AUTO_COMPILE_INSTRUCTIONS, DriveSignal, Trajectory, simulate
+from model.simulate import DriveSignal, Trajectory, simulate
 from ocp.spectra import NEGLIGIBLE, dominant_frequency, zero_crossing_frequency
 
 
@@ -305,170 +302,3 @@ def collocation_mismatch(scene: Scene, signal: DriveSignal, t_knots: np.ndarray,
     return {"max_abs": {n: float(np.max(np.abs(diff[:, i]))) for i, n in enumerate(names)},
             "max_relative": float(np.max(np.max(np.abs(diff), axis=0) / peak)),
             "final": {n: float(diff[-1, i]) for i, n in enumerate(names)}}
-
-
-@dataclass(frozen=True)
-class BandCheck:
-    """Residual vibration of one signal over a parameter band, checked densely (not only at design samples).
-
-    fields: the dotted scene fields varied; values (n, len(fields)) the checked values (SI units; an axis sweep
-    varies one field with the others nominal, random points vary all); residual (n,) the re-simulated
-    residual amplitude [m] at each;
-    which: "same" or "high_fidelity" (the scenes simulated); worst [m] and worst_values: the largest residual and
-    where it is.
-    """
-
-    fields: tuple[str, ...]
-    values: np.ndarray
-    residual: np.ndarray
-    which: str
-
-    @property
-    def worst(self) -> float:
-        return float(np.max(self.residual))
-
-    @property
-    def worst_values(self) -> dict:
-        return dict(zip(self.fields, (float(v) for v in self.values[int(np.argmax(self.residual))])))
-
-    def to_dict(self) -> dict:
-        return {"fields": list(self.fields), "which": self.which, "values": self.values.tolist(),
-                "residual_amplitude": self.residual.tolist(), "worst": self.worst, "worst_at": self.worst_values,
-                "points": int(self.residual.size)}
-
-
-def band_points(scene: Scene, band: dict, points: int = 41, random_points: int = 0,
-                seed: int = 0) -> np.ndarray:
-    """Values (n, len(band)) of a dense check of ``band`` ({field: (lo, hi)} absolute): ``points`` evenly
-    spaced values of each field from lo to hi (the other fields nominal), then ``random_points`` points drawn
-    uniformly in the whole band (all fields varied, generator ``seed``)."""
-    names = list(band)
-    nominal = np.array([float(getattr(getattr(scene, n.partition(".")[0]), n.partition(".")[2])) for n in names])
-    rows = []
-    for k, n in enumerate(names):
-        for v in np.linspace(*band[n], points):
-            row = nominal.copy()
-            row[k] = v
-            rows.append(row)
-    if random_points:
-        lo, hi = (np.array([band[n][i] for n in names]) for i in (0, 1))
-        rows += list(lo + np.random.default_rng(seed).uniform(size=(random_points, len(names))) * (hi - lo))
-    return np.array(rows).reshape(-1, len(names))
-
-
-COMPILE_MIN_RUNS = 8
-"""A job that simulates one model structure at least this often compiles its right-hand side with its Jacobian
-(``model.compiled``, cached on disk; the default scene's 3-mode ode compiles in ~4 s and then runs 3.7x faster)
-when it is small enough to compile so (``model.simulate.AUTO_COMPILE_INSTRUCTIONS``; a larger one is compiled
-alone by ``compiled="auto"``). ``scripts/bench_main_job.py`` measures the effect on ``flexarm slew``."""
-
-
-def compile_mode(model: Model, runs: int) -> bool | str:
-    """``simulate``'s ``compiled`` for a job of ``runs`` simulations of ``model``'s structure: True from
-    COMPILE_MIN_RUNS on (a C compiler and a right-hand side of at most AUTO_COMPILE_INSTRUCTIONS), else "auto"."""
-    if runs >= COMPILE_MIN_RUNS and compiler() is not None and model.ode.n_instructions() <= AUTO_COMPILE_INSTRUCTIONS:
-        return True
-    return "auto"
-
-
-def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, points: int = 41,
-                random_points: int = 0, high_fidelity_check: bool = False, seed: int = 0,
-                rtol: float = 1e-8, atol: float = 1e-10) -> BandCheck:
-    """The residual amplitude [m] of ``signal`` at every point of ``band_points(scene, band, ...)``, each point's
-    scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does. Points that share a model
-    structure (a band of EI, hub inertia or motor constants: parameters of one built model) are integrated as one
-    stacked system (``model.batch``, up to BATCH_SIZE a batch; a case's error is of the order of its own run's,
-    and a failing batch is simulated point by point), compiled as ``compile_mode`` says for the group's size."""
-    values = band_points(scene, band, points, random_points, seed)
-    scenes = []
-    for row in values:
-        s = scene
-        for name, v in zip(band, row):
-            s = s.replace(name, float(v))
-        scenes.append(high_fidelity(s) if high_fidelity_check else s)
-    t_end = 2.0 * T
-    t_out = np.linspace(0.0, t_end, int(round(t_end * 1000)) + 1)
-    groups: dict = {}
-    for k, s in enumerate(scenes):
-        groups.setdefault(structure_key(s), []).append(k)
-    residual = np.full(len(scenes), np.nan)
-    for members in groups.values():
-        compiled = compile_mode(build_model(scenes[members[0]]), len(members))
-        for start in range(0, len(members), BATCH_SIZE):
-            chunk = members[start:start + BATCH_SIZE]
-            try:
-                if len(chunk) < 2 or signal.hold != "linear":
-                    raise SimulationFailed("simulated alone")
-                trajs = simulate_batch([build_model(scenes[k]) for k in chunk], [signal] * len(chunk), t_end,
-                                       t_out=t_out, rtol=rtol, atol=atol, compiled=compiled is True)
-            except SimulationFailed:
-                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol, compiled=compiled)
-                         for k in chunk]
-            for k, traj in zip(chunk, trajs):
-                residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
-    return BandCheck(tuple(band), values, residual, "high_fidelity" if high_fidelity_check else "same")
-
-
-INSENSITIVITY_BAND = (0.64, 1.44)
-"""EI factors of the default insensitivity curve: the first frequency +-20 % (f ~ sqrt(EI))."""
-INSENSITIVITY_LEVEL = 0.05
-"""The input-shaping literature's tolerance: a design is insensitive where it leaves at most 5 % of the yardstick."""
-
-
-@dataclass(frozen=True)
-class Insensitivity:
-    """Residual vibration against one uncertain field for several designs (the curve input shaping is judged by).
-
-    field: the dotted scene field; values (n,) its checked values (SI) and factors (n,) over the nominal;
-    residual: {design: (n,) residual amplitude [m]}; yardstick [m]: the rigid cycloid's residual on the nominal
-    scene; level [m]: INSENSITIVITY_LEVEL x yardstick; band: (lo, hi) of the field; widths: {design: the
-    frequency-equivalent width (sqrt of the factor range, for EI) of the widest interval around the nominal where
-    the residual stays below the level, or 0}.
-    """
-
-    field: str
-    values: np.ndarray
-    factors: np.ndarray
-    residual: dict
-    yardstick: float
-    level: float
-    band: tuple
-
-    def width(self, design: str) -> float:
-        """Width of the band of factors around the nominal (the longest run of checked points containing the
-        point closest to factor 1) where ``design`` leaves at most ``level`` [m]; in frequency terms for EI
-        (f ~ sqrt(EI): sqrt(hi) - sqrt(lo)), in factors otherwise; 0 if the nominal itself is above."""
-        ok = self.residual[design] <= self.level
-        k = int(np.argmin(np.abs(self.factors - 1.0)))
-        if not ok[k]:
-            return 0.0
-        lo = hi = k
-        while lo > 0 and ok[lo - 1]:
-            lo -= 1
-        while hi < ok.size - 1 and ok[hi + 1]:
-            hi += 1
-        f_lo, f_hi = self.factors[lo], self.factors[hi]
-        return float(np.sqrt(f_hi) - np.sqrt(f_lo)) if self.field == "arm.EI" else float(f_hi - f_lo)
-
-    def to_dict(self) -> dict:
-        return {"field": self.field, "values": self.values.tolist(), "factors": self.factors.tolist(),
-                "residual_amplitude": {k: v.tolist() for k, v in self.residual.items()},
-                "yardstick": self.yardstick, "level": self.level, "level_fraction": INSENSITIVITY_LEVEL,
-                "band": list(self.band), "width": {k: self.width(k) for k in self.residual}}
-
-
-def insensitivity(scene: Scene, signals: dict, T: float, theta_T: float, yardstick: float,
-                  band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
-    """The residual of each signal of ``signals`` ({design: DriveSignal}) over ``band`` = (field, lo, hi)
-    absolute (default: arm.EI over INSENSITIVITY_BAND of the nominal) at ``points`` evenly spaced values, on
-    ``scene`` (``verify_band``); ``yardstick`` [m] scales the INSENSITIVITY_LEVEL line."""
-    if band is None:
-        band = ("arm.EI", INSENSITIVITY_BAND[0] * scene.arm.EI, INSENSITIVITY_BAND[1] * scene.arm.EI)
-    field, lo, hi = band
-    table, _, key = field.partition(".")
-    nominal = float(getattr(getattr(scene, table), key))
-    checks = {name: verify_band(scene, sig, T, theta_T, {field: (lo, hi)}, points) for name, sig in signals.items()}
-    values = next(iter(checks.values())).values[:, 0]
-    factors = values / nominal if nominal else values
-    return Insensitivity(field, values, factors, {k: c.residual for k, c in checks.items()}, yardstick,
-                         INSENSITIVITY_LEVEL * yardstick, (lo, hi))

@@ -26,7 +26,8 @@ from ocp.comparison import compare_slews
 from ocp.baselines import baselines
 from ocp.slew import minimum_time_slew, optimal_slew, rigid_minimum_time
 from ocp.slew_result import BAND_POINTS
-from ocp.verify import high_fidelity, verify, verify_band
+from ocp.bands import verify_band
+from ocp.verify import high_fidelity, verify
 
 EM_CASE = ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0)
 HARD_CASES = [("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0), ("jsv-3m", math.pi / 6, 2.0, None, None),
@@ -87,7 +88,7 @@ def transcription_axis(Ks=(60, 120, 240), degrees=(3, 5)) -> list[dict]:
 
 def robust_band(fraction: float = 0.1) -> dict:
     """The robust slew over EI x (1 -+ fraction) against the nominal optimum and ZVD, each re-simulated at 41
-    evenly spaced EI of the band (``ocp.verify.verify_band``: between the optimisation samples too)."""
+    evenly spaced EI of the band (``ocp.bands.verify_band``: between the optimisation samples too)."""
     name, theta_T, T, vmax, imax = EM_CASE
     scene = load_scene(name)
     t0 = time.perf_counter()

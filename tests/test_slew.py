@@ -9,7 +9,8 @@ from model.errors import InfeasibleSlew
 from model.scene import load_scene
 from ocp.baselines import baselines
 from ocp.slew import optimal_slew, rigid_minimum_time
-from ocp.verify import verify, verify_band
+from ocp.bands import verify_band
+from ocp.verify import verify
 
 
 def _residual(scene, signal, T, theta_T):
