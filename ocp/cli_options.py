@@ -17,7 +17,7 @@ from pathlib import Path
 from model.errors import InputError
 from model.scene import load_scene
 from model.simulate import DriveSignal
-from ocp.inverse import _check_designable
+from ocp.inverse import check_designable
 from ocp.profiles import make_profile
 from ocp.robust import parse_robust
 
@@ -192,7 +192,7 @@ def _check_design(args) -> None:
                 "(at most 1e6 samples in input.csv)")
     kw = {} if args.accel_fraction is None else {"accel_fraction": args.accel_fraction}
     try:
-        _check_designable(scene, make_profile(args.profile, math.radians(args.angle_deg), args.time, **kw))
+        check_designable(scene, make_profile(args.profile, math.radians(args.angle_deg), args.time, **kw))
     except InputError as exc:
         _refuse("--profile", args.profile, str(exc).removeprefix(f"profile {args.profile}: "))
 

@@ -132,7 +132,9 @@ def design_signal(scene: Scene, profile, dt: float = 1e-3) -> DriveSignal:
     return rigid_design(scene, profile, dt).signal
 
 
-def _check_designable(scene: Scene, profile) -> None:
+def check_designable(scene: Scene, profile) -> None:
+    """InputError when rigid inverse dynamics cannot design ``profile`` on ``scene``: a voltage drive with
+    inductance needs a profile whose acceleration does not jump (else V holds impulses, L_a di/dt)."""
     if scene.drive.kind != "voltage" or not scene.model.inductance or scene.motor.L_a == 0.0:
         return
     b = np.unique(np.r_[0.0, _interior_breakpoints(profile), profile.T])
@@ -149,7 +151,7 @@ def rigid_design(scene: Scene, profile, dt: float = 1e-3) -> RigidDesign:
     """Rigid inverse dynamics of ``profile`` on ``scene``, sampled at ``dt`` [s] or finer; see RigidDesign."""
     if not (math.isfinite(dt) and dt > 0):
         raise InputError(f"dt = {dt!r}: must be a positive time step [s]")
-    _check_designable(scene, profile)
+    check_designable(scene, profile)
     t, ev = _sample_times(profile, dt)
     sig = rigid_signals(scene, profile, ev)
     names = DRIVE_COLUMNS[scene.drive.kind]

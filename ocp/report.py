@@ -1,4 +1,5 @@
-"""Figures of verified runs (matplotlib, Agg backend), saved as PNG. Plotting only: no physics here.
+"""The reports of verified runs: figures (matplotlib, Agg backend, PNG) and ``write_summary`` (summary.json). No
+physics here.
 
 ``design_figures(out_dir, signal, runs, T)`` draws, for one or more labelled runs (``ocp.verify.Verification``)
 of the same drive ``signal``: the input, hub angle, hub velocity, tip deflection, armature current, and the

@@ -1,14 +1,10 @@
 """The NLP of a stage-structured transcription with derivatives taken stage by stage, optionally compiled.
 
-CasADi's automatic NLP derivatives differentiate the MX graph of the mapped stage Function; for the slew NLP
-that costs ~70 ms a Jacobian and ~70 ms a Hessian (em-Ke0.2, 2 modes, K = 100) in the virtual machine, 85-95 %
-of a solve. Here the derivatives are taken once, symbolically, of ONE stage (SX), evaluated K times (``map``)
-and placed into the NLP's sparse Jacobian and Hessian by a fixed permutation of their nonzeros. Compiled to C
-(``model.compiled``, cached on disk) the stage derivatives cost ~8 ms for all K stages together.
-
-Compiling (gcc -O1) takes ~10k instructions of generated code a second here: em-Ke0.2, degree 3, the stage
-Functions of 1 / 2 / 3 modes total 0.11M / 0.23M / 0.69M instructions, 12-26 s / 15-40 s / ~2 min. That is more
-than the solves of one slew save, so ``compiled="auto"`` only uses a library already cached.
+CasADi's automatic NLP derivatives differentiate the MX graph of the mapped stage Function, which cost most of a
+solve. Here the derivatives are taken once, symbolically, of ONE stage (SX), evaluated K times (``map``) and
+placed into the NLP's sparse Jacobian and Hessian by a fixed permutation of their nonzeros; optionally compiled
+to C (``model.compiled``, cached on disk). Compiling costs more than the solves of one slew save (BENCHMARKS.md,
+"Solve time against the issue's target"), so ``compiled="auto"`` only uses a library already cached.
 
 Layout (see ``ocp.transcription``): variables ``x = [z_0, w_0, z_1, w_1, ..., z_K]``, constraints
 ``g = [g_0, ..., g_{K-1}, g_K]``; stage k's Function ``stage(z_k, w_k, z_{k+1}, P) -> (g_k, L_k)`` and the
