@@ -14,6 +14,7 @@ from model.dynamics import Model, build_model, structure_key
 from model.errors import SimulationFailed
 from model.scene import Scene
 from model.simulate import AUTO_COMPILE_INSTRUCTIONS, DriveSignal, simulate
+from ocp.parallel import fork_map
 from ocp.verify import high_fidelity, residual_metrics
 
 
@@ -177,7 +178,8 @@ def insensitivity(scene: Scene, signals: dict, T: float, theta_T: float, yardsti
     field, lo, hi = band
     table, _, key = field.partition(".")
     nominal = float(getattr(getattr(scene, table), key))
-    checks = {name: verify_band(scene, sig, T, theta_T, {field: (lo, hi)}, points) for name, sig in signals.items()}
+    checks = dict(zip(signals, fork_map(lambda sig: verify_band(scene, sig, T, theta_T, {field: (lo, hi)}, points),
+                                        signals.values())))
     values = next(iter(checks.values())).values[:, 0]
     factors = values / nominal if nominal else values
     return Insensitivity(field, values, factors, {k: c.residual for k, c in checks.items()}, yardstick,

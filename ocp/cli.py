@@ -28,12 +28,14 @@ from model.simulate import DriveSignal, simulate
 from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
                              LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
 from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
-from ocp.comparison import INSENSITIVITY_POINTS, compare_slews
+from ocp.comparison import INSENSITIVITY_POINTS, check_baselines, compare_slews, insensitivity_band
 from ocp.identify_cli import add_identify_parser
-from ocp.inverse import enforce_limits, rigid_design
+from ocp.inverse import enforce_limits, resolve_limits, rigid_design
+from ocp.parallel import Forked
 from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures, write_summary
 from ocp.slew import optimal_slew, verified_minimum_time
+from ocp.slew_setup import robust_band
 from ocp.study import load_study
 from ocp.study_results import read_results
 from ocp.study_run import run_study
@@ -192,13 +194,22 @@ def _cmd_slew(args) -> int:
         result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust, K=args.K,
                                        degree=args.degree or 3, scheme=args.scheme, solver=args.solver,
                                        compiled=compiled)
+        checked = None
     else:
         scene, _ = _resolved(scene, theta_T, args.time)
-        result = optimal_slew(scene, theta_T, args.time, vmax, imax, K=args.K, degree=args.degree,
-                              scheme=args.scheme, solver=args.solver, robust=args.robust, hold=args.hold,
-                              compiled=compiled)
-    T = result.T
-    comparison = compare_slews(scene, theta_T, T, vmax, imax, result, args.insensitivity_points)
+        vmax, imax = resolve_limits(scene, vmax, imax)
+        # the baselines do not depend on the optimal design: checked on the other core while it is solved
+        checking = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
+                                                  insensitivity_band(robust_band(scene, args.robust))))
+        try:
+            result = optimal_slew(scene, theta_T, args.time, vmax, imax, K=args.K, degree=args.degree,
+                                  scheme=args.scheme, solver=args.solver, robust=args.robust, hold=args.hold,
+                                  compiled=compiled)
+        except BaseException:
+            checking.cancel()
+            raise
+        checked = checking.result()
+    comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
     out = comparison.write(args.out)
     print(comparison.table())
     if not comparison.optimal_beats_rigid:

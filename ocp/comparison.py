@@ -11,6 +11,7 @@ scenes, the high-fidelity figures, a shaped design's tuning, and for the optimal
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from model.scene import Scene
 from model.simulate import DriveSignal
 from ocp.bands import Insensitivity, compile_mode, insensitivity
 from ocp.baselines import BASELINES, baselines
+from ocp.parallel import fork_map
 from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.slew_result import SlewResult
 from ocp.verify import Verification, high_fidelity, verify
@@ -127,13 +129,17 @@ class Comparison:
         ``<name>_trajectory.csv`` and ``<name>_trajectory_hifi.csv``, figures, and ``summary.json``."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        for name, d in self.designs.items():
+
+        def write_design(name):
+            d = self.designs[name]
             write_input_csv(out / f"{name}_input.csv", d.signal, self.T, self.input_column)
             d.same.trajectory.to_csv(out / f"{name}_trajectory.csv")
             d.high_fidelity.trajectory.to_csv(out / f"{name}_trajectory_hifi.csv")
             if figures:
                 design_figures(out / f"{name}_figures", d.signal, {"model": d.same, "high-fidelity": d.high_fidelity},
                                self.T, self.theta_T)
+
+        fork_map(write_design, self.designs)
         if figures:
             plot_comparison(out / "comparison.png", {n: d.same for n, d in self.designs.items()}, self.T,
                             "V" if self.input_column == "voltage" else "N m")
@@ -176,32 +182,72 @@ class Comparison:
         return "\n".join(lines)
 
 
-def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult,
-                  insensitivity_points: int = INSENSITIVITY_POINTS) -> Comparison:
-    """Verify the baselines of the request and collect them with the (already verified) optimal ``result``;
-    with ``insensitivity_points`` > 0 also every design's residual over the robust band's first field (default:
-    EI over the first frequency +-20 %, ``ocp.bands.insensitivity``) at that many values."""
+@dataclass(frozen=True, eq=False)
+class BaselineChecks:
+    """The baselines of a request verified (``check_baselines``): {name: Design} in BASELINES order, and their
+    insensitivity curve (None without one)."""
+
+    designs: dict
+    curve: Insensitivity | None
+
+
+def insensitivity_band(robust: dict | None) -> tuple[str, float, float] | None:
+    """The (field, lo, hi) of the insensitivity curves: a robust band's first field, else None (the default,
+    ``ocp.bands.INSENSITIVITY_BAND`` of EI)."""
+    return next(((f, lo, hi) for f, (lo, hi) in robust.items()), None) if robust else None
+
+
+def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
+                    insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
+                    rigid: dict | None = None) -> BaselineChecks:
+    """Verify the baselines of the request (``ocp.baselines.baselines``) on the scene and on its high-fidelity
+    version, two designs at a time (``ocp.parallel.fork_map``), and with ``insensitivity_points`` > 0 their
+    residual at that many values of ``band`` (``insensitivity_band``; ``ocp.bands.insensitivity``). ``rigid``:
+    the rigid design's {"same", "high_fidelity"} Verification when it is already made (the optimal slew's
+    yardstick), keyed by its signal: {"signal": DriveSignal, "same": ..., "high_fidelity": ...}."""
     hifi = high_fidelity(scene)
-    vmax, imax = result.vmax, result.imax
-    designs = {}
     shaped = baselines(scene, theta_T, T, vmax, imax)
     compiled = compile_mode(build_model(scene), (len(shaped) + 1) * (1 + insensitivity_points))
-    for name, b in shaped.items():
-        log.info(f"verifying the {name} design on the scene and on the high-fidelity scene")
-        known = result.rigid_verification if name == "rigid" and _same_signal(result.rigid_signal, b.signal) else {}
-        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled),
+
+    def verified(b):
+        known = rigid if b.name == "rigid" and rigid and _same_signal(rigid["signal"], b.signal) else {}
+        return {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled),
                 "high_fidelity": known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)}
-        designs[name] = Design(name, b.signal, runs["same"], runs["high_fidelity"],
-                               {k: v.verdict(vmax, imax) for k, v in runs.items()}, b.tuning)
-    v = result.verification
-    designs["optimal"] = Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})
+
+    log.info(f"verifying the {', '.join(shaped)} designs on the scene and on the high-fidelity scene")
+    designs = {b.name: Design(b.name, b.signal, runs["same"], runs["high_fidelity"],
+                              {k: v.verdict(vmax, imax) for k, v in runs.items()}, b.tuning)
+               for b, runs in zip(shaped.values(), fork_map(verified, shaped.values()))}
     curve = None
     if insensitivity_points and not scene.model.rigid:
-        log.info(f"insensitivity: every design at {insensitivity_points} values of the uncertain field")
-        band = next(((f, lo, hi) for f, (lo, hi) in result.robust.items()), None) if result.robust else None
+        log.info(f"insensitivity: the baselines at {insensitivity_points} values of the uncertain field")
         curve = insensitivity(scene, {n: d.signal for n, d in designs.items()}, T, theta_T,
                               designs["rigid"].same.metrics.residual_amplitude, band, insensitivity_points)
-    return Comparison(scene, hifi, theta_T, T, vmax, imax, designs, result, curve)
+    return BaselineChecks(designs, curve)
+
+
+def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult,
+                  insensitivity_points: int = INSENSITIVITY_POINTS, checked: BaselineChecks | None = None
+                  ) -> Comparison:
+    """The baselines of the request (``check_baselines``, or ``checked`` when they were checked already, e.g. in
+    a forked process during the optimal solve) with the (already verified) optimal ``result``; with
+    ``insensitivity_points`` > 0 every design's residual over the robust band's first field (default: EI over
+    the first frequency +-20 %, ``ocp.bands.insensitivity``) at that many values."""
+    vmax, imax = result.vmax, result.imax
+    if checked is None:
+        rigid = {"signal": result.rigid_signal, **result.rigid_verification} if result.rigid_verification else None
+        checked = check_baselines(scene, theta_T, T, vmax, imax, insensitivity_points,
+                                  insensitivity_band(result.robust), rigid)
+    v = result.verification
+    designs = {**checked.designs,
+               "optimal": Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})}
+    curve = checked.curve
+    if curve is not None:
+        log.info("insensitivity: the optimal design")
+        own = insensitivity(scene, {"optimal": result.signal}, T, theta_T, curve.yardstick,
+                            (curve.field, *curve.band), curve.values.size)
+        curve = dataclasses.replace(curve, residual={**curve.residual, **own.residual})
+    return Comparison(scene, high_fidelity(scene), theta_T, T, vmax, imax, designs, result, curve)
 
 
 def _same_signal(a: DriveSignal | None, b: DriveSignal) -> bool:

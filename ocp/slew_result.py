@@ -14,6 +14,7 @@ from model.simulate import DriveSignal
 from ocp.bands import verify_band
 from ocp.collocation import CollocationSolution
 from ocp.inverse import rigid_design
+from ocp.parallel import fork_map
 from ocp.profiles import make_profile
 from ocp.verify import Verdict, collocation_mismatch, high_fidelity, verify
 
@@ -167,19 +168,21 @@ def verify_slew(res: SlewResult) -> SlewResult:
     rigid = rigid_design(scene, make_profile("cycloidal", th, T)).signal
     log.info(f"verifying the optimal and the rigid design on {scene.name} and on {hifi.name} "
              f"({hifi.model.modes} modes, {hifi.model.shortening} shortening)")
-    verification = {"same": verify(scene, res.signal, T, th), "high_fidelity": verify(hifi, res.signal, T, th)}
-    rigid_verification = {"same": verify(scene, rigid, T, th), "high_fidelity": verify(hifi, rigid, T, th)}
+    runs = [(s, signal) for signal in (res.signal, rigid) for s in (scene, hifi)]
+    opt_same, opt_hifi, rigid_same, rigid_hifi = fork_map(lambda run: verify(run[0], run[1], T, th), runs)
+    verification = {"same": opt_same, "high_fidelity": opt_hifi}
+    rigid_verification = {"same": rigid_same, "high_fidelity": rigid_hifi}
     mismatch = collocation_mismatch(res.optimisation_scene, res.signal, res.collocation.t, res.collocation.x[0])
     band_check = {}
     if res.robust:
         log.info(f"checking the robust slew over its band ({BAND_POINTS} points a field, {HIFI_BAND_POINTS} on "
                  "the high-fidelity scene)")
-        several = len(res.robust) > 1
-        band_check = {
-            "same": verify_band(scene, res.signal, T, th, res.robust, BAND_POINTS,
-                                BAND_RANDOM_POINTS if several else 0),
-            "high_fidelity": verify_band(scene, res.signal, T, th, res.robust, HIFI_BAND_POINTS,
-                                         HIFI_BAND_POINTS if several else 0, high_fidelity_check=True)}
+        random = BAND_RANDOM_POINTS if len(res.robust) > 1 else 0
+        checks = {"same": (BAND_POINTS, random, False),
+                  "high_fidelity": (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0, True)}
+        band_check = dict(zip(checks, fork_map(
+            lambda c: verify_band(scene, res.signal, T, th, res.robust, c[0], c[1], high_fidelity_check=c[2]),
+            checks.values())))
     return dataclasses.replace(
         res, verification=verification, rigid_signal=rigid, rigid_verification=rigid_verification,
         rigid_residual={k: v.metrics.residual_amplitude for k, v in rigid_verification.items()}, mismatch=mismatch,
