@@ -31,7 +31,7 @@ UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current":
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=120, pil_kwargs={"compress_level": 1})   # zlib's fastest: 0.18 -> 0.15 s a figure, 1.2x the bytes
+    fig.savefig(path, dpi=120, pil_kwargs={"compress_level": 1})   # fastest zlib: 0.18 -> 0.15 s, 1.2x bytes
     plt.close(fig)
     return path
 
