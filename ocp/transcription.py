@@ -3,7 +3,9 @@
 The transcription (``transcribe``) is built ONCE per model structure, K, degree, scheme and hold, and cached;
 every physical number (a ``SlewRequest``: slew time T [s], angle theta_T [rad], limits; the parameter vector
 ``p`` of each sample; a ``Scaling``; the weights) is an NLP parameter or a bound, so a new slew re-solves the
-same NLP. The parameter vector is laid out by name (``ParameterLayout``).
+same NLP. The parameter vector is laid out by name (``ParameterLayout``). (Somewhat over the house's ~450
+lines on purpose: the rows, their bounds and the layout are one job, kept together so that each row is written
+once with its bounds.)
 
 Scaled variables (tilde): tau = t/T in [0, 1] on K equal intervals of length h = 1/K; x = S x~ with
 S = diag(``Scaling.xscale``): theta by |theta_T|, theta_dot by |theta_T|/T, the current by imax (else its peak),
