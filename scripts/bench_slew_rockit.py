@@ -50,6 +50,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _rockit_slew import rockit_slew  # noqa: E402
 from model.dynamics import build_model  # noqa: E402
 from model.scene import load_scene  # noqa: E402
+from ocp.collocation import FATROP_OPTIONS, IPOPT_OPTIONS  # noqa: E402
 from ocp.transcription import Options, transcribe  # noqa: E402
 from ocp.slew import optimal_slew  # noqa: E402
 
@@ -62,7 +63,7 @@ def _flexarm(scene, solver: str, K: int, degree: int, scheme: str, repeats: int,
     start = time.perf_counter()
     tr = transcribe(build_model(scene), Options(K=K, degree=degree, scheme=scheme, hold="linear",
                                                 compiled=compiled))
-    tr.solver(solver)
+    tr.solver(solver, {"ipopt": IPOPT_OPTIONS, "fatrop": FATROP_OPTIONS}[solver])   # what the solves will use
     build = time.perf_counter() - start
     runs = []
     for _ in range(repeats + 1):
