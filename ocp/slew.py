@@ -136,13 +136,13 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     band = robust_band(scene, robust)
     K, degree, note = _mesh(scene, T, K, degree, scheme, bool(band), max_K)
     opt_scene, choice = optimisation_scene(scene, T, K, electrical)
+    request = SlewRequest(T, theta_T, vmax, imax, theta_dot_max, tip_max)
     if raise_infeasible:
         log.info("optimal slew: the rigid-body minimum time under the limits (is the request feasible?)")
         rigid_min = rigid_minimum_time(scene, theta_T, vmax, imax)
         if rigid_min is not None and T < rigid_min * (1 - 1e-6):
-            raise _infeasible(scene, theta_T, T, vmax, imax, rigid_min)
-    slew = _Slew(scene, tuple(sample_scenes(opt_scene, band)),
-                 SlewRequest(T, theta_T, vmax, imax, theta_dot_max, tip_max), electrical, scheme, hold, worst_case,
+            raise _infeasible(scene, request, rigid_min)
+    slew = _Slew(scene, tuple(sample_scenes(opt_scene, band)), request, electrical, scheme, hold, worst_case,
                  compiled, {**DEFAULT_WEIGHTS, **(weights or {})}, solver, solver_options,
                  fatrop_time_cap, raise_infeasible)
     done = _refined_solve(slew, refinement_meshes(K, degree, max_K), verify_result and refine, max_K)
@@ -206,9 +206,11 @@ def _refined_solve(slew: _Slew, meshes: list[tuple[int, int]], refine: bool, max
             if not slew.raise_infeasible:
                 raise
             r = slew.request
+            # the minimum-time slew knows the input and current limits only: under a theta_dot or tip bound its
+            # time is not a feasible one
             shortest = (minimum_time_slew(slew.scene, r.theta_T, r.umax, r.imax, electrical=slew.electrical).T
-                        if n == 0 else None)
-            raise _infeasible(slew.scene, r.theta_T, T, r.umax, r.imax, shortest) from None
+                        if n == 0 and r.thd_max is None and r.tip_max is None else None)
+            raise _infeasible(slew.scene, r, shortest) from None
         total += sol.solve_time_s
         if sol.note:
             notes.append(sol.note)
@@ -235,13 +237,20 @@ def _simulated_energy_at_T(model, signal: DriveSignal, T: float) -> float:
     return float(traj["vibration_energy"][-1])
 
 
-def _infeasible(scene, theta_T, T, vmax, imax, shortest) -> InfeasibleSlew:
-    lim = ", ".join(s for s in (f"vmax {vmax:g} {'V' if scene.drive.kind == 'voltage' else 'N m'}"
-                                if vmax is not None else "", f"imax {imax:g} A" if imax is not None else "") if s)
-    msg = (f"no slew of {math.degrees(theta_T):g} deg in {T:g} s on {scene.name} stays within {lim or 'the limits'}")
+def _infeasible(scene: Scene, r: SlewRequest, shortest: float | None) -> InfeasibleSlew:
+    """The InfeasibleSlew of request ``r``, naming every limit it has; ``shortest`` [s]: the shortest time found
+    under its input and current limits, its ``shortest_time`` unless the request also has a theta_dot or tip
+    bound (then it is a lower bound only, said in the message)."""
+    unit = "V" if scene.drive.kind == "voltage" else "N m"
+    limits = ((r.umax, "vmax {:g} " + unit), (r.imax, "imax {:g} A"), (r.thd_max, "|theta_dot| <= {:g} rad/s"),
+              (r.tip_max, "|tip deflection| <= {:g} m"))
+    lim = ", ".join(text.format(value) for value, text in limits if value is not None)
+    msg = f"no slew of {math.degrees(r.theta_T):g} deg in {r.T:g} s on {scene.name} stays within {lim or 'the limits'}"
+    state_bounds = r.thd_max is not None or r.tip_max is not None
     if shortest is not None:
-        msg += f"; the shortest feasible time found is {round_up(shortest):g} s"
-    return InfeasibleSlew(msg, shortest)
+        msg += (f"; it takes at least {round_up(shortest):g} s under vmax and imax alone" if state_bounds
+                else f"; the shortest feasible time found is {round_up(shortest):g} s")
+    return InfeasibleSlew(msg, None if state_bounds else shortest)
 
 
 # ---- minimum time ---------------------------------------------------------------------------------------

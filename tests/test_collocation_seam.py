@@ -81,5 +81,12 @@ def test_an_infeasible_nlp_is_told_by_its_outcome():
     with pytest.raises(NLPInfeasible) as info:
         optimal_slew(scene, math.pi / 4, 3.0, 24.0, 10.0, raise_infeasible=False, **kw)
     assert info.value.status == "Infeasible_Problem_Detected"
-    with pytest.raises(InfeasibleSlew):
+    with pytest.raises(InfeasibleSlew) as refused:
         optimal_slew(scene, math.pi / 4, 3.0, 24.0, 10.0, **kw)
+    # the message names the bound that makes it infeasible and quotes no time that ignores it (the minimum time
+    # under vmax and imax alone, 1.7 s, is no feasible time here)
+    assert "|theta_dot| <= 0.2 rad/s" in str(refused.value) and "shortest feasible time" not in str(refused.value)
+    assert refused.value.shortest_time is None
+    with pytest.raises(InfeasibleSlew, match=r"at least 1\.[67]\d* s under vmax and imax alone") as below:
+        optimal_slew(scene, math.pi / 4, 1.0, 24.0, 10.0, **kw)     # below the rigid-body bound as well
+    assert below.value.shortest_time is None
