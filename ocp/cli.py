@@ -186,8 +186,7 @@ def _cmd_slew(args) -> int:
     _show_progress(not args.quiet)
     scene = load_scene(args.scene)
     theta_T = np.radians(args.angle_deg)
-    vmax = scene.limits.vmax if args.vmax is None else args.vmax
-    imax = scene.limits.imax if args.imax is None else args.imax
+    vmax, imax = resolve_limits(scene, args.vmax, args.imax)
     compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
     if args.minimum_time:
         scene, _ = _resolved(scene, theta_T, DEFAULT_TIME)
@@ -197,7 +196,6 @@ def _cmd_slew(args) -> int:
         checked = None
     else:
         scene, _ = _resolved(scene, theta_T, args.time)
-        vmax, imax = resolve_limits(scene, vmax, imax)
         # the baselines do not depend on the optimal design: checked on the other core while it is solved
         checking = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
                                                   insensitivity_band(robust_band(scene, args.robust))))

@@ -12,11 +12,6 @@ infeasible).
 from __future__ import annotations
 
 import enum
-import os
-import pickle
-import select
-import signal
-import sys
 import time
 from dataclasses import dataclass, field
 
@@ -28,6 +23,7 @@ from model.dynamics import build_model
 from model.errors import InputError, SolverFailed
 from model.scene import Scene
 from model.simulate import DriveSignal
+from ocp.parallel import ChildStopped, Forked
 
 SCHEMES = ("radau", "legendre")
 
@@ -307,72 +303,16 @@ def _solution(tr, v, objective: float, request, scaling, ps, solver: str, status
 
 
 def call_with_time_cap(fn, cap: float, on_stop=None):
-    """``fn()`` run in a forked child process (the fork shares fn's state; only the result is pickled back, through
-    a pipe); an exception of ``fn`` is raised again here. None if the child did not return within ``cap`` [s] of
-    wall time (it is then killed) or died first (a signal, a non-zero exit): ``on_stop(reason)`` is then called
-    with "was stopped at the <cap> s time cap" or "died (signal N)" / "died (exit status N)".
+    """``fn()`` run in a forked child process (``ocp.parallel.Forked``: the fork shares fn's state; only the result
+    is pickled back); an exception of ``fn`` is raised again here. None if the child did not return within ``cap``
+    [s] of wall time (it is then killed) or died first (a signal, a non-zero exit): ``on_stop(reason)`` is then
+    called with "was stopped at the <cap> s time cap" or "died (signal N)" / "died (exit status N)".
 
-    Plain ``os.fork``, not ``multiprocessing``: it works in daemonic processes (Dask workers). The child is always
-    reaped, also when this call is interrupted. Forking a multi-threaded process (a Dask worker) could leave the
+    It works in daemonic processes (Dask workers). Forking a multi-threaded process (a Dask worker) could leave the
     child waiting on a lock another thread held; the cap bounds that too."""
-    for stream in (sys.stdout, sys.stderr):      # else what is buffered is written by the child too
-        try:
-            stream.flush()
-        except Exception:  # noqa: BLE001 (a closed or odd stream must not stop the solve)
-            pass
-    read_fd, write_fd = os.pipe()
-    pid = os.fork()
-    if pid == 0:                                 # the child: never returns
-        code = 1
-        try:
-            os.close(read_fd)
-            try:
-                payload = pickle.dumps((True, fn()))
-            except Exception as exc:  # noqa: BLE001 (raised again in the parent)
-                # a builtin exception travels as it is; any other as a RuntimeError naming it (its unpickling, e.g.
-                # an __init__ taking other arguments than exc.args, cannot be relied on)
-                builtin = type(exc).__module__ == "builtins"
-                payload = pickle.dumps((False, exc if builtin else RuntimeError(f"{type(exc).__name__}: {exc}")))
-            with open(write_fd, "wb") as pipe:
-                pipe.write(payload)
-            code = 0
-        finally:
-            for stream in (sys.stdout, sys.stderr):
-                try:
-                    stream.flush()
-                except Exception:  # noqa: BLE001
-                    pass
-            os._exit(code)
-    os.close(write_fd)
-    chunks, deadline, status = [], time.monotonic() + cap, None
     try:
-        while True:                              # read until EOF (the child closed the pipe) or the deadline
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([read_fd], [], [], left)[0]:
-                os.kill(pid, signal.SIGKILL)
-                chunks = None
-                break
-            chunk = os.read(read_fd, 1 << 20)
-            if not chunk:
-                break
-            chunks.append(chunk)
-        status = os.waitpid(pid, 0)[1]
-    finally:
-        os.close(read_fd)
-        if status is None:                       # interrupted: do not leave the child running or a zombie
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
-    if chunks is None:
-        reason = f"was stopped at the {cap:g} s time cap"
-    elif os.WIFSIGNALED(status):
-        reason = f"died (signal {os.WTERMSIG(status)})"
-    elif os.WEXITSTATUS(status) != 0 or not chunks:
-        reason = f"died (exit status {os.WEXITSTATUS(status)})"
-    else:
-        ok, value = pickle.loads(b"".join(chunks))
-        if not ok:
-            raise value
-        return value
-    if on_stop is not None:
-        on_stop(reason)
-    return None
+        return Forked(fn, beside=False).result(timeout=cap)
+    except ChildStopped as stop:
+        if on_stop is not None:
+            on_stop(stop.reason)
+        return None

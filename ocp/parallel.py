@@ -4,8 +4,9 @@ time on a 2-core machine.
 ``Forked(fn)`` runs ``fn()`` in a forked child while the parent goes on (``flexarm slew`` verifies the baselines
 while it solves the optimal slew); ``fork_map(fn, items)`` is ``[fn(item) for item in items]`` in up to
 ``workers`` children. The children share the parent's state as it is at the fork (built models, compiled
-Functions); only results travel back, pickled through a pipe. Plain ``os.fork`` like
-``ocp.collocation.call_with_time_cap``, so ``fn`` may be a closure; serial where forking is not possible.
+Functions); only results travel back, pickled through a pipe. Plain ``os.fork``, not ``multiprocessing``, so
+``fn`` may be a closure and it works in daemonic processes; ``Forked(fn, beside=False).result(timeout)`` is the
+fatrop time cap of ``ocp.collocation.call_with_time_cap``.
 """
 
 from __future__ import annotations
@@ -13,8 +14,10 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
+import select
 import signal
 import sys
+import time
 
 
 _RESERVED = 0
@@ -30,25 +33,48 @@ def default_workers() -> int:
     return max(1, cpus - _RESERVED)
 
 
-class Forked:
-    """``fn()`` running in a forked child from construction on; ``result()`` waits for it and returns its value
-    (an exception of ``fn`` is raised there, a non-builtin one as a RuntimeError naming it; a child that dies
-    raises RuntimeError). Where forking is not possible (``can_fork``), ``fn`` runs in ``result()``."""
+class ChildStopped(RuntimeError):
+    """A forked child gave no result: ``reason`` is "was stopped at the <cap> s time cap", "died (signal N)" or
+    "died (exit status N)"."""
 
-    def __init__(self, fn):
-        self._fn, self._pid = fn, None
-        if not can_fork():
-            return
-        for stream in (sys.stdout, sys.stderr):      # else what is buffered is written by the child too
+    def __init__(self, reason: str):
+        super().__init__(f"the forked child {reason}")
+        self.reason = reason
+
+
+def _flush() -> None:
+    """Flush stdout and stderr (else what is buffered is written by a child too); an odd stream is skipped."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
             stream.flush()
+        except Exception:  # noqa: BLE001 (a closed or odd stream must not stop the work)
+            pass
+
+
+class Forked:
+    """``fn()`` running in a forked child from construction on; ``result()`` waits for it and returns its value.
+
+    ``beside`` (default): the parent goes on working beside the child, which therefore leaves it a core
+    (``_RESERVED``), and where that does not pay (``can_fork`` False) ``fn`` simply runs in ``result()``. With
+    ``beside=False`` the parent only waits (a time cap): it always forks, in daemonic processes too.
+    An exception of ``fn`` is raised by ``result()`` (a builtin one as it is, any other as a RuntimeError naming
+    it: its unpickling, e.g. an __init__ taking other arguments than exc.args, cannot be relied on); a child that
+    dies, or passes ``result``'s ``timeout`` (it is then killed), raises ChildStopped. The child is always
+    reaped, also when the wait is interrupted."""
+
+    def __init__(self, fn, beside: bool = True):
+        self._fn, self._pid = fn, None
+        if beside and not can_fork():
+            return
+        _flush()
         read_fd, write_fd = os.pipe()
         pid = os.fork()
         if pid == 0:                                 # the child: never returns
             global _RESERVED
-            _RESERVED += 1
-            os.close(read_fd)
+            _RESERVED += beside
             code = 1
             try:
+                os.close(read_fd)
                 try:
                     payload = pickle.dumps((True, fn()))
                 except Exception as exc:  # noqa: BLE001 (raised again in the parent)
@@ -58,8 +84,7 @@ class Forked:
                     pipe.write(payload)
                 code = 0
             finally:
-                for stream in (sys.stdout, sys.stderr):
-                    stream.flush()
+                _flush()
                 os._exit(code)
         os.close(write_fd)
         self._pid, self._fd = pid, read_fd
@@ -73,20 +98,38 @@ class Forked:
             os.waitpid(self._pid, 0)
             self._pid = None
 
-    def result(self):
+    def result(self, timeout: float | None = None):
+        """fn's value, waiting at most ``timeout`` [s] of wall time (None: as long as it takes)."""
         if self._fn is None:
             raise RuntimeError("the forked job was cancelled")
         if self._pid is None:
             return self._fn()
-        chunks = []
+        pid, self._pid = self._pid, None
+        chunks, status = [], None
+        deadline = None if timeout is None else time.monotonic() + timeout
         try:
-            while chunk := os.read(self._fd, 1 << 20):
+            while True:                              # read until EOF (the child closed the pipe) or the deadline
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and (left <= 0 or not select.select([self._fd], [], [], left)[0]):
+                    os.kill(pid, signal.SIGKILL)
+                    chunks = None
+                    break
+                chunk = os.read(self._fd, 1 << 20)
+                if not chunk:
+                    break
                 chunks.append(chunk)
+            status = os.waitpid(pid, 0)[1]
         finally:
             os.close(self._fd)
-            status = os.waitpid(self._pid, 0)[1]
-        if not (os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0 and chunks):
-            raise RuntimeError(f"a forked worker died (status {status})")
+            if status is None:                       # interrupted: do not leave the child running or a zombie
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+        if chunks is None:
+            raise ChildStopped(f"was stopped at the {timeout:g} s time cap")
+        if os.WIFSIGNALED(status):
+            raise ChildStopped(f"died (signal {os.WTERMSIG(status)})")
+        if os.WEXITSTATUS(status) != 0 or not chunks:
+            raise ChildStopped(f"died (exit status {os.WEXITSTATUS(status)})")
         ok, value = pickle.loads(b"".join(chunks))
         if not ok:
             raise value
@@ -94,8 +137,8 @@ class Forked:
 
 
 def can_fork() -> bool:
-    """Whether ``Forked`` forks: ``os.fork`` exists and this is not a daemonic process (a Dask worker, whose
-    children would be orphaned on its exit)."""
+    """Whether running a job beside this process pays: ``os.fork`` exists and this is not a daemonic worker (a
+    study's process or Dask worker, which already has its core)."""
     return hasattr(os, "fork") and not multiprocessing.current_process().daemon
 
 
