@@ -199,18 +199,18 @@ def insensitivity_band(robust: dict | None) -> tuple[str, float, float] | None:
 
 def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
                     insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
-                    rigid: dict | None = None) -> BaselineChecks:
+                    slew: SlewResult | None = None) -> BaselineChecks:
     """Verify the baselines of the request (``ocp.baselines.baselines``) on the scene and on its high-fidelity
     version, two designs at a time (``ocp.parallel.fork_map``), and with ``insensitivity_points`` > 0 their
-    residual at that many values of ``band`` (``insensitivity_band``; ``ocp.bands.insensitivity``). ``rigid``:
-    the rigid design's {"same", "high_fidelity"} Verification when it is already made (the optimal slew's
-    yardstick), keyed by its signal: {"signal": DriveSignal, "same": ..., "high_fidelity": ...}."""
+    residual at that many values of ``band`` (``insensitivity_band``; ``ocp.bands.insensitivity``). ``slew``: a
+    verified optimal slew of the same request, whose verification of the rigid design (its yardstick) is reused."""
     hifi = high_fidelity(scene)
     shaped = baselines(scene, theta_T, T, vmax, imax)
     compiled = compile_mode(build_model(scene), (len(shaped) + 1) * (1 + insensitivity_points))
 
     def verified(b):
-        known = rigid if b.name == "rigid" and rigid and _same_signal(rigid["signal"], b.signal) else {}
+        reuse = b.name == "rigid" and slew is not None and _same_signal(slew.rigid_signal, b.signal)
+        known = slew.rigid_verification if reuse else {}
         return {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled),
                 "high_fidelity": known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)}
 
@@ -235,9 +235,8 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     the first frequency +-20 %, ``ocp.bands.insensitivity``) at that many values."""
     vmax, imax = result.vmax, result.imax
     if checked is None:
-        rigid = {"signal": result.rigid_signal, **result.rigid_verification} if result.rigid_verification else None
         checked = check_baselines(scene, theta_T, T, vmax, imax, insensitivity_points,
-                                  insensitivity_band(result.robust), rigid)
+                                  insensitivity_band(result.robust), result)
     v = result.verification
     designs = {**checked.designs,
                "optimal": Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})}
