@@ -43,6 +43,17 @@ def _with_jacobian(fn: ca.Function, flags: tuple[str, ...], folder: str) -> ca.F
     return _compiled((fn, fn.jacobian()), flags, folder)[0]
 
 
+def is_cached(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> bool:
+    """Whether ``compiled(fn, flags)`` finds its library (``fn`` with its Jacobian) in the cache: loading it costs
+    milliseconds, compiling seconds."""
+    return _jacobian_library(fn, tuple(flags), str(cache_dir())).exists()
+
+
+@functools.lru_cache(maxsize=128)
+def _jacobian_library(fn: ca.Function, flags: tuple[str, ...], folder: str) -> Path:
+    return library_path((fn, fn.jacobian()), flags)
+
+
 def compiled_alone(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Function:
     """``fn`` alone as compiled machine code, its derivatives by finite differences (CasADi's ``enable_fd``):
     compiling is ~20x cheaper than with the Jacobian (6-mode NLX ode: 5.6 s against 105 s), and an integrator's

@@ -25,7 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .compiled import compiled as compile_function, compiled_alone, compiler
+from .compiled import compiled as compile_function, compiled_alone, compiler, is_cached
 from .dynamics import Model, build_model
 from .errors import InputError, SceneError, SimulationFailed
 from .scene import Scene
@@ -48,7 +48,11 @@ follow it for minutes."""
 AUTO_COMPILE_INSTRUCTIONS = 20000
 """``compiled="auto"`` compiles a right-hand side above this size (the 6-mode exact-shortening check of a 3-mode
 scene: 27k instructions, 5.6 s to compile alone, then 1.1-1.8 s a verification against 6-7 s in the VM); below
-it the virtual machine is as fast as a compile would pay back in one run."""
+it the virtual machine is as fast as a compile would pay back in one run, unless the right-hand side's library
+with its Jacobian is in the cache already (a job compiled it: ``ocp.bands.compile_mode``), which then runs 3-5x
+faster with the same numbers (bit for bit on every NL4 preset). Whenever the right-hand side is compiled, an output
+Function above this size is compiled alone too (the 6-mode check's 24.6k instructions: 0.7 s at 8,001 output
+times in the VM, 0.08 s compiled, 4.4 s once to compile; the same numbers)."""
 VALIDITY_CHECKS = 50
 """Number of validity checks over the horizon with ``stop_when_invalid`` (the integrator restarts at each)."""
 
@@ -140,10 +144,11 @@ class DriveSignal:
 
 
 def _write_csv(path, header, data) -> None:
+    """A header row, then the rows of data (n, k) with 10 significant digits ("%.10g"), CSV's CRLF line ends."""
+    row = ",".join(["%.10g"] * len(header)) + "\r\n"        # 3x faster than csv.writer, the same bytes
     with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows([[f"{v:.10g}" for v in row] for row in data])
+        csv.writer(fh).writerow(header)
+        fh.write("".join([row % tuple(r) for r in np.asarray(data, dtype=float).tolist()]))
 
 
 @dataclass(frozen=True)
@@ -246,8 +251,8 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     p: parameter vector (default the scene's); method: one of METHODS; max_step: largest step [s] (0: none; the
     step of the fixed-step methods, required there); compiled: evaluate the right-hand side as compiled C code
     (model.compiled; the first use per model structure compiles, then it is cached): True with its compiled
-    Jacobian, "ode" alone (finite-difference Jacobian, ~20x cheaper to compile), "auto" as "ode" for a right-hand
-    side of more than AUTO_COMPILE_INSTRUCTIONS when a C compiler exists, else the virtual machine.
+    Jacobian, "ode" alone (finite-difference Jacobian, ~20x cheaper to compile), "auto" as ``auto_compiled`` says
+    (a large output Function is compiled alone with a compiled right-hand side: AUTO_COMPILE_INSTRUCTIONS).
     Returns a Trajectory; on integrator failure ``success`` is False and the message says why (or
     SimulationFailed is raised with ``raise_on_failure``). The result's ``validity`` says whether the slopes
     stayed within the model level's validity (module docstring); with ``stop_when_invalid`` a run that leaves it
@@ -277,8 +282,11 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     guarded = stop_when_diverged and level in BREAKDOWN_SLOPE_SQ and "max_slope_sq" in model.output_names
     ode, measure = _guarded_ode(model, BREAKDOWN_SLOPE_SQ[level]) if guarded else (model.ode, None)
     if compiled == "auto":
-        compiled = "ode" if ode.n_instructions() > AUTO_COMPILE_INSTRUCTIONS and compiler() is not None else False
+        compiled = auto_compiled(ode)
     ode = compiled_alone(ode) if compiled == "ode" else (compile_function(ode) if compiled else ode)
+    output = model.output
+    if compiled and output.n_instructions() > AUTO_COMPILE_INSTRUCTIONS and compiler() is not None:
+        output = compiled_alone(output)
     checked = stop_when_invalid and "max_slope_sq" in model.output_names and level in VALIDITY_LIMITS
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
     if checked:
@@ -318,7 +326,7 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     keep = np.isin(t_all, t_out)
     t_all, x_all = t_all[keep], x_all[keep]
     u_all = signal(t_all)
-    y_all = map_outputs(model.output, x_all, u_all, p)
+    y_all = map_outputs(output, x_all, u_all, p)
     if guarded:
         broken, values = _breakdown(measure, x_all, BREAKDOWN_SLOPE_SQ[level])
         if broken.any():
@@ -334,6 +342,15 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     if raise_on_failure and not success:
         raise SimulationFailed(message)
     return traj
+
+
+def auto_compiled(ode: ca.Function) -> bool | str:
+    """``simulate``'s ``compiled="auto"`` for the right-hand side ``ode``: "ode" (compiled alone) above
+    AUTO_COMPILE_INSTRUCTIONS when a C compiler exists; at or below it True when its library with the Jacobian is
+    cached (``model.compiled.is_cached``), else False (the virtual machine)."""
+    if ode.n_instructions() > AUTO_COMPILE_INSTRUCTIONS:
+        return "ode" if compiler() is not None else False
+    return is_cached(ode)
 
 
 def _guarded_ode(model: Model, slope_sq_limit: float) -> tuple[ca.Function, ca.Function]:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from model.analysis import describe
+from model.dynamics import build_model
 from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
@@ -28,7 +29,8 @@ from model.simulate import DriveSignal, simulate
 from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
                              LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
 from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
-from ocp.comparison import INSENSITIVITY_POINTS, check_baselines, compare_slews, insensitivity_band
+from ocp.comparison import (INSENSITIVITY_POINTS, check_baselines, compare_slews, input_column,
+                             insensitivity_band, write_design)
 from ocp.identify_cli import add_identify_parser
 from ocp.inverse import enforce_limits, resolve_limits, rigid_design
 from ocp.parallel import Forked
@@ -39,7 +41,7 @@ from ocp.slew_setup import robust_band
 from ocp.study import load_study
 from ocp.study_results import read_results
 from ocp.study_run import run_study
-from ocp.verify import verify
+from ocp.verify import high_fidelity, verify
 
 
 def _cmd_presets(args) -> int:
@@ -188,27 +190,35 @@ def _cmd_slew(args) -> int:
     theta_T = np.radians(args.angle_deg)
     vmax, imax = resolve_limits(scene, args.vmax, args.imax)
     compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
-    if args.minimum_time:
-        scene, _ = _resolved(scene, theta_T, DEFAULT_TIME)
-        result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust, K=args.K,
-                                       degree=args.degree or 3, scheme=args.scheme, solver=args.solver,
-                                       compiled=compiled)
-        checked = None
-    else:
-        scene, _ = _resolved(scene, theta_T, args.time)
-        # the baselines do not depend on the optimal design: checked on the other core while it is solved
-        checking = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
-                                                  insensitivity_band(robust_band(scene, args.robust))))
-        try:
+    scene, _ = _resolved(scene, theta_T, DEFAULT_TIME if args.minimum_time else args.time)
+    build_model(high_fidelity(scene))      # here once: every forked verification inherits it (6 modes NLX: 0.6 s)
+    checked, written = None, ()
+    try:
+        if args.minimum_time:
+            result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust, K=args.K,
+                                           degree=args.degree or 3, scheme=args.scheme, solver=args.solver,
+                                           compiled=compiled)
+        else:
+            # the baselines do not depend on the optimal design: checked on the other core while it is solved (the
+            # rigid design's high-fidelity check is the slew's own); meanwhile the optimal design's files are written
+            checked = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax,
+                                                     args.insensitivity_points,
+                                                     insensitivity_band(robust_band(scene, args.robust)),
+                                                     rigid_high_fidelity=False))
             result = optimal_slew(scene, theta_T, args.time, vmax, imax, K=args.K, degree=args.degree,
                                   scheme=args.scheme, solver=args.solver, robust=args.robust, hold=args.hold,
                                   compiled=compiled)
-        except BaseException:
-            checking.cancel()
-            raise
-        checked = checking.result()
-    comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
-    out = comparison.write(args.out)
+            v = result.verification
+            write_design(Path(args.out), "optimal", result.signal,
+                         {"model": v["same"], "high-fidelity": v["high_fidelity"]}, result.T, theta_T,
+                         input_column(scene))
+            written = ("optimal",)
+        comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
+    except BaseException:
+        if checked is not None:
+            checked.cancel()
+        raise
+    out = comparison.write(args.out, skip=written)
     print(comparison.table())
     if not comparison.optimal_beats_rigid:
         print("  WARNING: re-simulated, the optimal input leaves MORE residual vibration than the rigid design "

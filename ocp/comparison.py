@@ -12,6 +12,7 @@ scenes, the high-fidelity figures, a shaped design's tuning, and for the optimal
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ from model.scene import Scene
 from model.simulate import DriveSignal
 from ocp.bands import Insensitivity, compile_mode, insensitivity
 from ocp.baselines import BASELINES, baselines
-from ocp.parallel import fork_map
+from ocp.parallel import Forked, fork_map
 from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.slew_result import SlewResult
 from ocp.verify import Verification, high_fidelity, verify
@@ -93,7 +94,7 @@ class Comparison:
 
     @property
     def input_column(self) -> str:
-        return "voltage" if self.scene.drive.kind == "voltage" else "torque"
+        return input_column(self.scene)
 
     def residual(self, name: str, which: str = "same") -> float:
         d = self.designs[name]
@@ -124,27 +125,22 @@ class Comparison:
                                                                    if rigid > 0 else None)
         return out
 
-    def write(self, out: str | Path, figures: bool = True) -> Path:
-        """``out/<name>_input.csv`` (header ``t,<voltage|torque>``, 1 ms grid plus every sample),
-        ``<name>_trajectory.csv`` and ``<name>_trajectory_hifi.csv``, figures, and ``summary.json``."""
+    def write(self, out: str | Path, figures: bool = True, skip: tuple[str, ...] = ()) -> Path:
+        """Every design's files (``write_design``; ``skip``: designs written there already), the figures
+        ``comparison.png`` and ``insensitivity.png``, and ``summary.json``; the files two at a time (fork_map)."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-
-        def write_design(name):
-            d = self.designs[name]
-            write_input_csv(out / f"{name}_input.csv", d.signal, self.T, self.input_column)
-            d.same.trajectory.to_csv(out / f"{name}_trajectory.csv")
-            d.high_fidelity.trajectory.to_csv(out / f"{name}_trajectory_hifi.csv")
-            if figures:
-                design_figures(out / f"{name}_figures", d.signal, {"model": d.same, "high-fidelity": d.high_fidelity},
-                               self.T, self.theta_T)
-
-        fork_map(write_design, self.designs)
+        jobs = [functools.partial(write_design, out, name, d.signal,
+                                  {"model": d.same, "high-fidelity": d.high_fidelity}, self.T, self.theta_T,
+                                  self.input_column, figures)
+                for name, d in self.designs.items() if name not in skip]
         if figures:
-            plot_comparison(out / "comparison.png", {n: d.same for n, d in self.designs.items()}, self.T,
-                            "V" if self.input_column == "voltage" else "N m")
+            jobs.append(functools.partial(plot_comparison, out / "comparison.png",
+                                          {n: d.same for n, d in self.designs.items()}, self.T,
+                                          "V" if self.input_column == "voltage" else "N m"))
             if self.insensitivity is not None:
-                plot_insensitivity(out / "insensitivity.png", self.insensitivity)
+                jobs.append(functools.partial(plot_insensitivity, out / "insensitivity.png", self.insensitivity))
+        fork_map(lambda job: job(), jobs)
         write_summary(out / "summary.json", self.summary())
         return out
 
@@ -199,11 +195,14 @@ def insensitivity_band(robust: dict | None) -> tuple[str, float, float] | None:
 
 def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
                     insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
-                    slew: SlewResult | None = None) -> BaselineChecks:
+                    slew: SlewResult | None = None, rigid_high_fidelity: bool = True) -> BaselineChecks:
     """Verify the baselines of the request (``ocp.baselines.baselines``) on the scene and on its high-fidelity
     version, two designs at a time (``ocp.parallel.fork_map``), and with ``insensitivity_points`` > 0 their
     residual at that many values of ``band`` (``insensitivity_band``; ``ocp.bands.insensitivity``). ``slew``: a
-    verified optimal slew of the same request, whose verification of the rigid design (its yardstick) is reused."""
+    verified optimal slew of the same request, whose verification of the rigid design (its yardstick) is reused.
+    ``rigid_high_fidelity`` False leaves the rigid design's high-fidelity verification to ``compare_slews`` (its
+    ``high_fidelity`` None, its verdict the scene's alone), which takes the optimal slew's own of the same signal
+    (``flexarm slew`` checks the baselines while the slew, which verifies the rigid design too, is solved)."""
     hifi = high_fidelity(scene)
     shaped = baselines(scene, theta_T, T, vmax, imax)
     compiled = compile_mode(build_model(scene), (len(shaped) + 1) * (1 + insensitivity_points))
@@ -211,12 +210,13 @@ def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
     def verified(b):
         reuse = b.name == "rigid" and slew is not None and _same_signal(slew.rigid_signal, b.signal)
         known = slew.rigid_verification if reuse else {}
-        return {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled),
-                "high_fidelity": known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)}
+        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled)}
+        if b.name != "rigid" or rigid_high_fidelity or reuse:
+            runs["high_fidelity"] = known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)
+        return runs
 
     log.info(f"verifying the {', '.join(shaped)} designs on the scene and on the high-fidelity scene")
-    designs = {b.name: Design(b.name, b.signal, runs["same"], runs["high_fidelity"],
-                              {k: v.verdict(vmax, imax) for k, v in runs.items()}, b.tuning)
+    designs = {b.name: _design(b.name, b.signal, runs, vmax, imax, b.tuning)
                for b, runs in zip(shaped.values(), fork_map(verified, shaped.values()))}
     curve = None
     if insensitivity_points and not scene.model.rigid:
@@ -227,26 +227,61 @@ def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
 
 
 def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult,
-                  insensitivity_points: int = INSENSITIVITY_POINTS, checked: BaselineChecks | None = None
+                  insensitivity_points: int = INSENSITIVITY_POINTS, checked: BaselineChecks | Forked | None = None
                   ) -> Comparison:
-    """The baselines of the request (``check_baselines``, or ``checked`` when they were checked already, e.g. in
-    a forked process during the optimal solve) with the (already verified) optimal ``result``; with
-    ``insensitivity_points`` > 0 every design's residual over the robust band's first field (default: EI over
-    the first frequency +-20 %, ``ocp.bands.insensitivity``) at that many values."""
+    """The baselines of the request (``check_baselines``, or ``checked`` when they were checked already or are
+    being checked, a ``Forked`` running it during the optimal solve, waited for after the optimal design's own
+    curve) with the (already verified) optimal ``result``; with ``insensitivity_points`` > 0 every design's
+    residual over the robust band's first field (default: EI over the first frequency +-20 %,
+    ``ocp.bands.insensitivity``) at that many values."""
     vmax, imax = result.vmax, result.imax
+    band = insensitivity_band(result.robust)
+    own = None
+    if insensitivity_points and not scene.model.rigid:
+        log.info("insensitivity: the optimal design")
+        own = insensitivity(scene, {"optimal": result.signal}, T, theta_T, result.rigid_residual["same"], band,
+                            insensitivity_points)
+    if isinstance(checked, Forked):
+        checked = checked.result()
     if checked is None:
-        checked = check_baselines(scene, theta_T, T, vmax, imax, insensitivity_points,
-                                  insensitivity_band(result.robust), result)
+        checked = check_baselines(scene, theta_T, T, vmax, imax, insensitivity_points, band, result)
     v = result.verification
     designs = {**checked.designs,
                "optimal": Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})}
+    rigid = designs.get("rigid")
+    if rigid is not None and rigid.high_fidelity is None:      # left to here (check_baselines)
+        known = result.rigid_verification if _same_signal(result.rigid_signal, rigid.signal) else {}
+        runs = {"same": rigid.same, "high_fidelity": known.get("high_fidelity")
+                or verify(high_fidelity(scene), rigid.signal, T, theta_T)}
+        designs["rigid"] = _design("rigid", rigid.signal, runs, vmax, imax, rigid.tuning)
     curve = checked.curve
     if curve is not None:
-        log.info("insensitivity: the optimal design")
-        own = insensitivity(scene, {"optimal": result.signal}, T, theta_T, curve.yardstick,
-                            (curve.field, *curve.band), curve.values.size)
         curve = dataclasses.replace(curve, residual={**curve.residual, **own.residual})
     return Comparison(scene, high_fidelity(scene), theta_T, T, vmax, imax, designs, result, curve)
+
+
+def _design(name: str, signal: DriveSignal, runs: dict, vmax, imax, tuning: dict) -> Design:
+    """A Design from its verifications ({"same": ..., "high_fidelity": ... or absent}), each judged."""
+    return Design(name, signal, runs["same"], runs.get("high_fidelity"),
+                  {k: v.verdict(vmax, imax) for k, v in runs.items()}, tuning)
+
+
+def input_column(scene: Scene) -> str:
+    """The drive input's column in the output files: "voltage", or "torque" (a torque or an angle drive)."""
+    return "voltage" if scene.drive.kind == "voltage" else "torque"
+
+
+def write_design(out: Path, name: str, signal: DriveSignal, runs: dict, T: float, theta_T: float, column: str,
+                 figures: bool = True) -> None:
+    """One verified design's files in ``out``: ``<name>_input.csv`` (``write_input_csv``, header ``t,<column>``),
+    ``<name>_trajectory.csv`` and ``<name>_trajectory_hifi.csv`` (``runs`` = {"model": Verification on the scene,
+    "high-fidelity": on the high-fidelity scene}) and with ``figures`` the folder ``<name>_figures``."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_input_csv(out / f"{name}_input.csv", signal, T, column)
+    runs["model"].trajectory.to_csv(out / f"{name}_trajectory.csv")
+    runs["high-fidelity"].trajectory.to_csv(out / f"{name}_trajectory_hifi.csv")
+    if figures:
+        design_figures(out / f"{name}_figures", signal, runs, T, theta_T)
 
 
 def _same_signal(a: DriveSignal | None, b: DriveSignal) -> bool:

@@ -16,9 +16,11 @@ import os
 import pickle
 import select
 import signal
+import struct
 import sys
 import time
 
+from model.errors import FlexarmError
 
 _RESERVED = 0
 """CPUs kept for the processes this one runs beside: a ``Forked`` child leaves one to its parent, which goes on."""
@@ -144,18 +146,50 @@ def can_fork() -> bool:
 
 def fork_map(fn, items, workers: int | None = None) -> list:
     """``[fn(item) for item in items]`` (in order) in up to ``workers`` (default ``default_workers()``) forked
-    processes (``Forked``), each taking every workers-th item; serial for one worker or one item."""
+    processes (``Forked``); serial for one worker or one item. Each child takes the next item when it is done
+    with one (a ticket from a pipe filled before the fork), so a long item does not hold back the rest (the slew's
+    four verifications: 0.3, 3.5, 0.3 and 1.5 s)."""
     items = list(items)
     workers = min(default_workers() if workers is None else workers, len(items))
     if workers <= 1 or not can_fork():
         return [fn(item) for item in items]
-    running = [Forked(lambda w=w: [fn(item) for item in items[w::workers]]) for w in range(workers)]
+    tickets = _tickets(len(items))
+
+    def work():
+        done = []
+        while ticket := os.read(tickets, _TICKET.size):
+            k, = _TICKET.unpack(ticket)
+            done.append((k, fn(items[k])))
+        return done
+
+    try:
+        running = [Forked(work) for _ in range(workers)]
+    finally:
+        os.close(tickets)
     results, error = [None] * len(items), None
-    for w, child in enumerate(running):        # every child is waited for, also after one failed
+    for child in running:                      # every child is waited for, also after one failed
         try:
-            results[w::workers] = child.result()
+            for k, value in child.result():
+                results[k] = value
         except Exception as exc:  # noqa: BLE001 (the first failure is raised below)
             error = error or exc
     if error is not None:
         raise error
     return results
+
+
+_TICKET = struct.Struct("=I")
+
+
+def _tickets(n: int) -> int:
+    """The read end of a pipe holding the item numbers 0 .. n-1 (one ``_TICKET`` each: a read of that size takes
+    one whole, the kernel serialises readers) and closed for writing: a read returns b"" once all are taken."""
+    read_fd, write_fd = os.pipe()
+    try:
+        data = b"".join(_TICKET.pack(k) for k in range(n))
+        if len(data) > select.PIPE_BUF * 16:          # a pipe holds 64 KiB on Linux: never block on our own pipe
+            raise FlexarmError(f"fork_map: {n} items are more than one pipe of tickets holds")
+        os.write(write_fd, data)
+    finally:
+        os.close(write_fd)
+    return read_fd

@@ -289,13 +289,15 @@ def high_fidelity(scene: Scene, extra_modes: int = 3) -> Scene:
 
 def collocation_mismatch(scene: Scene, signal: DriveSignal, t_knots: np.ndarray, x_knots: np.ndarray,
                          rtol: float = 1e-10, atol: float = 1e-12) -> dict:
-    """Collocation-vs-simulation gap: simulate ``signal`` on ``scene`` (the model the NLP was built on) and
-    compare with the transcription's states ``x_knots`` (shape (K+1, nx)) at the knot times ``t_knots`` [s].
+    """Collocation-vs-simulation gap: simulate ``signal`` on ``scene`` (the model the NLP was built on; compiled as
+    ``simulate``'s "auto" says) and compare with the transcription's states ``x_knots`` (shape (K+1, nx)) at the
+    knot times ``t_knots`` [s].
 
     Returns {"max_abs": {state: max |x_sim - x_col|}, "max_relative": max over states of that difference over
     the state's peak |x_col|, "final": {state: x_sim(T) - x_col(T)}}.
     """
-    traj = simulate(scene, signal, float(t_knots[-1]), t_out=np.asarray(t_knots, float), rtol=rtol, atol=atol)
+    traj = simulate(scene, signal, float(t_knots[-1]), t_out=np.asarray(t_knots, float), rtol=rtol, atol=atol,
+                    compiled="auto")
     diff = traj.x - x_knots
     peak = np.maximum(np.max(np.abs(x_knots), axis=0), 1e-300)
     names = traj.state_names

@@ -1,5 +1,7 @@
 """The compiled right-hand side is the same function as CasADi's virtual machine evaluates."""
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,35 @@ def test_the_ode_compiled_alone_simulates_what_the_virtual_machine_does(small_mo
     alone = simulate(small_model, signal, 2.0, compiled="ode")
     peak = np.max(np.abs(vm["tip_deflection"]))
     np.testing.assert_allclose(alone["tip_deflection"], vm["tip_deflection"], rtol=0, atol=1e-6 * peak)
+
+
+def test_auto_takes_a_cached_library_and_compiles_nothing(small_model, tmp_path):
+    """``compiled="auto"`` below AUTO_COMPILE_INSTRUCTIONS: the virtual machine until the right-hand side's library
+    with its Jacobian is in the cache (asking compiles nothing), then that library. The runs with "auto" and with
+    True are then the same computation, equal to the bit (this LIN model's VM run differs from the compiled one by
+    round-off, ~1e-9: the equality shows which path "auto" took)."""
+    from model.compiled import is_cached
+    from model.simulate import auto_compiled
+    ode = small_model.ode
+    assert not is_cached(ode) and auto_compiled(ode) is False
+    assert not list(tmp_path.glob("*.so"))
+    compiled(ode)
+    assert is_cached(ode) and auto_compiled(ode) is True
+    signal = DriveSignal([0.0, 0.5, 1.0], [0.0, 2.0, 0.0])
+    a = simulate(small_model, signal, 2.0, compiled=True)
+    b = simulate(small_model, signal, 2.0, compiled="auto")
+    np.testing.assert_array_equal(a.x, b.x)
+
+
+def test_a_large_output_is_compiled_with_the_right_hand_side(small_model, tmp_path, monkeypatch):
+    """An output Function above AUTO_COMPILE_INSTRUCTIONS (here the threshold is lowered to 0) is compiled alone
+    when the right-hand side is, and gives the virtual machine's outputs at the run's states (the same expression
+    graph in C: a few ulps)."""
+    from model.compiled import library_path
+    from model.simulate import map_outputs
+    # sys.modules: the package exports the function simulate under the module's name
+    monkeypatch.setattr(sys.modules["model.simulate"], "AUTO_COMPILE_INSTRUCTIONS", 0)
+    traj = simulate(small_model, DriveSignal([0.0, 0.5, 1.0], [0.0, 2.0, 0.0]), 2.0, compiled=True)
+    assert library_path((small_model.output,)).exists()
+    vm = map_outputs(small_model.output, traj.x, traj.u, small_model.p)
+    np.testing.assert_allclose(traj.y, vm, rtol=1e-12, atol=1e-12 * np.abs(vm).max())

@@ -2,6 +2,7 @@
 
 import glob
 import os
+import time
 
 import pytest
 
@@ -21,6 +22,13 @@ def test_fork_map_returns_the_serial_results_in_order_from_child_processes():
     assert all(in_child for _, in_child in out)
     assert fork_map(lambda k: k + 1, [41], workers=2) == [42]          # one item: no fork
     assert fork_map(lambda k: k, [], workers=2) == []
+
+
+def test_fork_map_gives_the_next_item_to_whichever_child_is_free():
+    """A long item does not hold back the items behind it: while one child sleeps through item 0, the other takes
+    all the rest (striding items over the children would have left items 2 and 4 to the sleeper)."""
+    out = fork_map(lambda k: (time.sleep(1.5) if k == 0 else None, os.getpid())[1], range(5), workers=2)
+    assert out[0] not in out[1:] and len(set(out[1:])) == 1
 
 
 def test_a_failure_in_a_child_is_raised_in_the_parent_after_every_child_is_reaped():

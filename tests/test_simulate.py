@@ -66,6 +66,22 @@ def test_drive_signal_evaluation_semantics():
     np.testing.assert_array_equal(zoh.breakpoints(), [0.0, 1.0, 2.0])
 
 
+def test_csv_files_hold_what_the_csv_module_writes(tmp_path):
+    """The CSV writer formats rows with one %-string (3x faster than csv.writer); the bytes are csv.writer's with
+    10 significant digits ("{:.10g}"), CRLF line ends included, for awkward values too (signed zero, subnormal,
+    large, non-finite)."""
+    import io
+    from model.simulate import _write_csv
+    values = np.array([[0.0, -0.0, 5e-324, 1e-300], [123456789012.0, -1.0 / 3.0, np.nan, -np.inf],
+                       [2.5, 1e21, 1e-5, 7.0]])
+    _write_csv(tmp_path / "a.csv", ("t", "x", "y", "z"), values)
+    expected = io.StringIO(newline="")
+    writer = csv.writer(expected)
+    writer.writerow(["t", "x", "y", "z"])
+    writer.writerows([[f"{v:.10g}" for v in row] for row in values])
+    assert (tmp_path / "a.csv").read_bytes() == expected.getvalue().encode()
+
+
 def test_drive_signal_csv_round_trip(tmp_path):
     rng = np.random.default_rng(5)
     t = np.sort(rng.uniform(0, 3, 40))
