@@ -73,6 +73,11 @@ class Model:
     p: np.ndarray
     modes: ModeSet | None
     linearization: ca.Function | None   # (p) -> (M0, K0): mass and stiffness of [theta; q] at rest
+    mechanics: ca.Function | None = None
+    """(x, u, p) -> (M, f): the equations of motion ``ode`` solves for the accelerations, M(q) [theta_ddot; q_ddot] = f
+    (M (N+1, N+1) symmetric positive definite, f (N+1,) every generalised force: motor, friction, damping, velocity
+    terms, stiffness), for collocation in implicit form; None where the ode has no such rows (rigid arm, prescribed
+    hub, angle drive)."""
 
     @property
     def nx(self) -> int:
@@ -239,7 +244,8 @@ def _flexible_model(scene: Scene, p, P, form: str) -> Model:
         Tm, cur, volt, di = _motor_force(scene, P, thd, i, u[0])
         Qth = Tm - P["B"] * thd
         if fid.coupling:
-            xdd = _solve_spd(M, b + ca.vertcat(Qth, Qq))
+            forces = b + ca.vertcat(Qth, Qq)
+            xdd = _solve_spd(M, forces)
             thdd, qdd = xdd[0], xdd[1:]
         else:                                           # PRESCRIBED-HUB: theta follows the rigid model
             thdd = Qth / M0[0, 0]
@@ -262,7 +268,10 @@ def _flexible_model(scene: Scene, p, P, form: str) -> Model:
     ode = ca.Function("ode", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"], {"cse": True, "ad_weight": 0})
     lin = ca.Function("linearization", [p], [M0, ca.blockcat([[ca.SX(0), ca.SX.zeros(1, N)],
                                                              [ca.SX.zeros(N, 1), K0]])], ["p"], ["M0", "K0"])
-    return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), modes, lin)
+    mechanics = (ca.Function("mechanics", [x, u, p], [M, forces], ["x", "u", "p"], ["M", "f"], {"cse": True})
+                 if kind != "angle" and fid.coupling else None)
+    return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), modes, lin,
+                 mechanics)
 
 
 def _solve_spd(M, b):

@@ -56,8 +56,15 @@ Objective (dimensionless, documented weights)::
                                               R_a i_scale^2)
   + w_time * T / T_ref                        (free time only)
 
-times the objective scale (FIXED_TIME_OBJECTIVE_SCALE for a fixed time, 1 for free time). The NLP's derivatives
-are built stage by stage (``ocp.stagewise``; optionally compiled); ``ocp.collocation.solve`` solves it.
+times the objective scale (FIXED_TIME_OBJECTIVE_SCALE for a fixed time, 1 for free time).
+
+Collocation rows in implicit form (``Options.implicit``, the default): the accelerations are collocated as
+M0^-1 (M(q) a - f) (``Model.mechanics``; M0 the mass matrix at rest) instead of a - M(q)^-1 f: the same roots, and
+their second derivatives, which the Lagrangian's Hessian needs, cost half (no inverse of M(q) to differentiate).
+A stage is built from blocks (``ocp.stagewise``): one Function for a collocation point of a sample (its rows,
+path rows and copper loss), one for the path rows at a knot, and the stage's own linear rows and input
+penalties; the NLP's derivatives are taken block by block (optionally compiled, one library per model structure
+that serves every K, degree's points and sample count); ``ocp.collocation.solve`` solves it.
 """
 
 from __future__ import annotations
@@ -73,7 +80,7 @@ from model.dynamics import PARAM_NAMES, Model, structure_key
 from model.errors import InputError
 
 from .collocation import collocation_tables
-from .stagewise import stagewise_nlp
+from .stagewise import Block, Stage, stagewise_nlp
 
 FIXED_TIME_OBJECTIVE_SCALE = 1e3
 """Factor on a fixed-time objective handed to the solver: a good slew leaves 1e-6..1e-5 of E_ref, and with an
@@ -99,6 +106,7 @@ class Options:
     worst_case: bool = False          # robust objective: worst sample (epigraph) instead of the mean
     state_bounds: bool = False        # rows for |theta_dot| and |tip deflection| at every point
     compiled: bool | str = "auto"     # stage derivatives as compiled C: True, False, "auto" (ocp.stagewise)
+    implicit: bool = True             # collocate M(q) a = f where the model has it (``Model.mechanics``)
 
 
 @dataclass(frozen=True)
@@ -243,44 +251,61 @@ class Transcription:
         du = u_next - z[self.i_u]                      # this interval's increment (linear) / jump (zoh)
         smooth = du ** 2 / h
         kink = (du - z[self.i_du]) ** 2 / h ** 3
-        gap, coll, path = [], [], []                   # path: (row, the name of the limit bounding it)
-        copper = 0
+        f_scale = par["objective_scale"]
+        # every row as (expression, kind, source): source = (block, instance, row of the block's output)
+        gap, coll, path, rest, instances = [], [], [], [], {}
+
+        def own(row, kind):                            # a row of the stage's own block (linear rows, input rows)
+            rest.append(row)
+            return row, kind, ("rest", 0, len(rest) - 1)
+
+        def instance(block, fn, v, q):                 # an instance of a point or knot block and its output rows
+            instances.setdefault(block, (fn, []))[1].append((v, q))
+            i = len(instances[block][1]) - 1
+            g_out, L_out = fn(v, q)
+            return [(g_out[r], (block, i, r)) for r in range(g_out.numel())], L_out
+
+        L_points, functions = 0, {}
         for s, m in enumerate(self.models):
+            key = structure_key(m.scene)
+            if key not in functions:
+                functions[key] = self._point_functions(m)
+            point, knot, kinds = functions[key]
             xk = z[s * nx:(s + 1) * nx]
             Xc = [w[1 + (s * d + j) * nx: 1 + (s * d + j + 1) * nx] for j in range(d)]
             pts = [xk] + Xc
-            p = ps[s]
+            q_knot = ca.vertcat(xs, us, par["i_scale"], par["thd_scale"], par["tip_scale"], ps[s])
+            point_paths = []
             for j in range(d):
-                xdot = m.ode(xs * Xc[j], us * u_pts[j], p)
                 lhs = sum(self.C[r, j] * pts[r] for r in range(d + 1))
-                coll.append(lhs - h * T_eff * xdot / xs)
-            gap.append(zn[s * nx:(s + 1) * nx] - sum(self.D[r] * pts[r] for r in range(d + 1)))
-            for j in range(-1, d):                     # the knot (input = the knot / zoh value), then the points
-                xj, uj = (xk, u_knot) if j < 0 else (Xc[j], u_pts[j])
-                cur = _current_expr(m, xs * xj, us * uj, p) if self.voltage else None
-                if cur is not None:
-                    path.append((cur / par["i_scale"], "imax"))
-                    if j >= 0:
-                        copper = copper + h * self.B[j] * (cur / par["i_scale"]) ** 2
-                if o.state_bounds:
-                    path.append((xs[m.index("theta_dot")] * xj[m.index("theta_dot")] / par["thd_scale"],
-                                 "thd_max"))
-                    path.append((m.output(xs * xj, us * uj, p)[m.output_index("tip_deflection")]
-                                 / par["tip_scale"], "tip_max"))
+                v = ca.vertcat(Xc[j], lhs, u_pts[j], *([z[self.i_T]] if o.free_time else []))
+                q = ca.vertcat(f_scale * par["w_copper"] * h * self.B[j], h * T, q_knot)
+                out, L_j = instance(("point", key), point, v, q)
+                L_points = L_points + L_j
+                coll += [(row, EQ, src) for row, src in out[:nx]]
+                point_paths += [(row, kind, src) for (row, src), kind in zip(out[nx:], kinds)]
+            gap += [own(row, EQ) for row in ca.vertsplit(zn[s * nx:(s + 1) * nx]
+                                                         - sum(self.D[r] * pts[r] for r in range(d + 1)))]
+            if kinds:                                  # the knot (input = the knot / zoh value), then the points
+                out, _ = instance(("knot", key), knot, ca.vertcat(xk, u_knot), q_knot)
+                path += [(row, kind, src) for (row, src), kind in zip(out, kinds)]
+            path += point_paths
             if s == 0 and o.hold == "linear":          # the input at the collocation points (knots: bounds)
-                path += [(u_pts[j], "umax") for j in range(d)]
-        gap.append(zn[self.i_u] - u_next)
-        gap.append(zn[self.i_du] - du)
-        gap.append(zn[self.i_int] - z[self.i_int] - h * (u_knot + u_next) / 2 if o.hold == "linear"
-                   else zn[self.i_int] - z[self.i_int] - h * w[0])       # exact: the input is linear / constant
+                path += [own(u_pts[j], "umax") for j in range(d)]
+        shared = [zn[self.i_u] - u_next, zn[self.i_du] - du,
+                  zn[self.i_int] - z[self.i_int] - h * (u_knot + u_next) / 2 if o.hold == "linear"
+                  else zn[self.i_int] - z[self.i_int] - h * w[0]]        # exact: the input is linear / constant
         if o.free_time:
-            gap.append(zn[self.i_T] - z[self.i_T])
+            shared.append(zn[self.i_T] - z[self.i_T])
         if self.i_eta is not None:
-            gap.append(zn[self.i_eta] - z[self.i_eta])
-        g, self.stage_kinds = _rows([(row, EQ) for row in gap + coll] + path)
-        f_scale = par["objective_scale"]
-        L = f_scale * (par["w_smooth"] * smooth + par["w_kink"] * kink + par["w_copper"] * copper)
-        self.stage = ca.Function("stage", [z, w, zn, P], [g, L], ["z", "w", "zn", "P"], ["g", "L"], {"cse": True})
+            shared.append(zn[self.i_eta] - z[self.i_eta])
+        gap += [own(row, EQ) for row in shared]
+        rows = gap + coll + path
+        self.stage_kinds = tuple(kind for _, kind, _ in rows)
+        L_own = f_scale * (par["w_smooth"] * smooth + par["w_kink"] * kink)
+        self.stage = ca.Function("stage", [z, w, zn, P], [ca.vertcat(*[e for e, _, _ in rows]), L_own + L_points],
+                                 ["z", "w", "zn", "P"], ["g", "L"], {"cse": True})
+        self.blocks = self._blocks(z, w, zn, P, rows, rest, L_own, instances)
         # terminal: vibration energy of every sample
         E = []
         for s, m in enumerate(self.models):
@@ -304,9 +329,74 @@ class Transcription:
                                     ["g", "L", "E"], {"cse": True})
         # the NLP, stage by stage, with stage-wise (optionally compiled) derivatives
         K = self.K
-        self.nlp, self.derivatives = stagewise_nlp(self.stage, self.terminal, K, compiled=o.compiled)
+        self.nlp, self.derivatives = stagewise_nlp(self.blocks, self.terminal, K, compiled=o.compiled)
         self.equality = [kind == EQ for kind in self.stage_kinds * K + self.term_kinds]
         self.n_var = K * (nz + self.nw) + nz
+
+    def _blocks(self, z, w, zn, P, rows, rest, L_own, instances) -> Stage:
+        """The stage as blocks (``ocp.stagewise``): its own rows ``rest`` (linear rows, the input at the points) and
+        input penalties ``L_own`` as one instance of a Function of [z; w; zn] and P, and the ``instances`` of every
+        point and knot block; ``rows`` (expression, kind, source) in the stage's order say where each row goes."""
+        place = {src: i for i, (_, _, src) in enumerate(rows)}
+        own = ca.Function("stage_own", [ca.vertcat(z, w, zn), P], [ca.vertcat(*rest), L_own])
+        blocks = [Block(own, ca.vertcat(z, w, zn), P, np.array([[place["rest", 0, r]] for r in range(len(rest))],
+                                                                 int).reshape(len(rest), 1))]
+        for block, (fn, items) in instances.items():
+            n_out = fn.size1_out(0)
+            blocks.append(Block(fn, ca.horzcat(*[v for v, _ in items]), ca.horzcat(*[q for _, q in items]),
+                                np.array([[place[block, i, r] for i in range(len(items))] for r in range(n_out)],
+                                         int).reshape(n_out, len(items))))
+        return Stage(z, w, zn, P, len(rows), tuple(blocks))
+
+    def _point_functions(self, m: Model) -> tuple[ca.Function, ca.Function, tuple[str, ...]]:
+        """(point, knot, kinds) of a sample model's structure: ``point(v, q) -> (rows, L)`` one collocation point's
+        rows (the collocation rows, then its path rows) and copper loss, v = [x~ (nx), l~ (nx): the derivative of
+        the scaled state polynomial there times h, u~, (T~ of a free time)], q = [the copper weight, h T,
+        xscale (nx), u_scale, i_scale, thd_scale, tip_scale, p (np)]; ``knot([x~, u~], q[2:]) -> (path rows, 0)``;
+        ``kinds`` the bound of each path row."""
+        o, nx = self.opts, self.nx
+        x, lhs, u = ca.SX.sym("x", nx), ca.SX.sym("l", nx), ca.SX.sym("u")
+        t_free = ca.SX.sym("T_rel") if o.free_time else ca.SX(1)
+        weight, hT = ca.SX.sym("copper_weight"), ca.SX.sym("hT")
+        xs, us, i_scale, thd_scale, tip_scale = (ca.SX.sym("xscale", nx), ca.SX.sym("u_scale"),
+                                                 ca.SX.sym("i_scale"), ca.SX.sym("thd_scale"), ca.SX.sym("tip_scale"))
+        p = ca.SX.sym("p", self.np)
+        q_knot = ca.vertcat(xs, us, i_scale, thd_scale, tip_scale, p)
+        cur = _current_expr(m, xs * x, us * u, p) if self.voltage else None
+        path, kinds = [], []
+        if cur is not None:
+            path.append(cur / i_scale)
+            kinds.append("imax")
+        if o.state_bounds:
+            path += [xs[m.index("theta_dot")] * x[m.index("theta_dot")] / thd_scale,
+                     m.output(xs * x, us * u, p)[m.output_index("tip_deflection")] / tip_scale]
+            kinds += ["thd_max", "tip_max"]
+        knot = ca.Function("knot", [ca.vertcat(x, u), q_knot], [ca.vertcat(*path), ca.SX(0)])
+        coll = self._collocation_row(m, lhs, xs, x, us * u, p, hT * t_free)
+        copper = weight * (cur / i_scale) ** 2 if cur is not None else ca.SX(0)
+        v = ca.vertcat(x, lhs, u, t_free) if o.free_time else ca.vertcat(x, lhs, u)
+        point = ca.Function("point", [v, ca.vertcat(weight, hT, q_knot)], [ca.vertcat(coll, *path), copper])
+        return point, knot, tuple(kinds)
+
+    def _collocation_row(self, m: Model, lhs, xs, x, u, p, hT):
+        """The collocation rows at one point: lhs (nx,) the scaled state polynomial's derivative there times the
+        interval (d x~/d tau h), x (nx,) the scaled state, u the physical input, hT = h T [s].
+
+        Explicit: lhs - hT ode(x) / xs. Implicit (``Options.implicit`` and ``Model.mechanics``): the acceleration
+        rows are M0^-1 (M(q) a - hT f) / xs with a = xs lhs (the physical rate times hT) and M0 the mass matrix at
+        rest: equal to M0^-1 M(q) times the explicit rows (the same roots), about them where q is small, and
+        polynomial where the model is, without the ode's M(q)^-1: its second derivatives (the Lagrangian's
+        Hessian of a robust slew) cost a fraction of the explicit rows'."""
+        xdot = m.ode(xs * x, u, p)
+        rows = lhs - hT * xdot / xs
+        if not (self.opts.implicit and m.mechanics is not None):
+            return rows
+        acc = [m.index("theta_dot")] + [m.index(f"q{k + 1}_dot") for k in range(m.n_modes)]
+        M, f = m.mechanics(xs * x, u, p)
+        M0 = m.linearization(p)[0]
+        r = ca.mtimes(M, xs[acc] * lhs[acc]) - hT * f
+        mech = ca.solve(M0, r) / xs[acc]
+        return ca.vertcat(*[mech[acc.index(i)] if i in acc else rows[i] for i in range(m.nx)])
 
     def _rest_row(self, z, T_eff, theta_T, p, xs, us):
         """Where the hub comes to rest, minus theta_T, scaled (a terminal equality row of a flexible arm). The hub

@@ -263,6 +263,13 @@ def test_mass_matrix_is_spd_and_is_the_one_the_ode_inverts(name, level):
     M0 = np.array(model.linearization(model.p)[0])
     np.testing.assert_allclose(np.array(Mfun(np.zeros(model.nx))), M0, rtol=1e-12, atol=1e-14)
     assert np.linalg.eigvalsh(M0).min() > 0
+    # the implicit form the collocation uses (Model.mechanics): the same M, and M xdd = f for the ode's xdd
+    u = np.array([0.3])
+    for xv in random_states(rng, N, 4, q_max=0.06):
+        Mm, f = (np.array(a) for a in model.mechanics(xv, u, model.p))
+        np.testing.assert_allclose(Mm, np.array(Mfun(xv)), rtol=1e-10, atol=1e-12 * np.abs(Mm).max())
+        xdd = np.array(model.ode(xv, u, model.p)).ravel()[N + 1:2 * N + 2]
+        np.testing.assert_allclose(Mm @ xdd, f.ravel(), rtol=1e-10, atol=1e-10 * np.abs(f).max())
 
 
 @pytest.mark.parametrize("level", ["LIN0", "LIN", "NL4", "NLX"])

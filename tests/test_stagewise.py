@@ -46,12 +46,17 @@ def _close(a, b):
     dict(scene="em-Ke0.2", modes=2, opts=dict(K=3, degree=3, scheme="radau", hold="zoh", free_time=True)),
     dict(scene="jsv-3m", modes=1, opts=dict(K=3, degree=1, scheme="legendre", state_bounds=True)),
     dict(scene="em-Ke0.2", modes=1, robust=True, opts=dict(K=3, degree=2, scheme="legendre", worst_case=True)),
+    # samples of two model structures (a payload changes the mode shapes): two point blocks
+    dict(scene="em-Ke0.2", modes=1, robust="payload.mass", opts=dict(K=3, degree=2, scheme="legendre",
+                                                                     worst_case=True, free_time=True)),
 ])
 def test_stagewise_derivatives_equal_casadi_ad(case):
     scene = load_scene(case["scene"]).with_model(modes=case["modes"])
     models = [build_model(scene)]
-    if case.get("robust"):
+    if case.get("robust") is True:
         models.append(build_model(scene.replace("arm.EI", 1.1 * scene.arm.EI)))
+    elif case.get("robust"):
+        models.append(build_model(scene.replace(case["robust"], 0.05)))
     tr = Transcription(tuple(models), Options(**case["opts"], compiled=False))
     ref = _reference(tr)
     rng = np.random.default_rng(1)
@@ -95,3 +100,26 @@ def test_compiled_stage_functions_equal_the_virtual_machine():
     for a, b in zip(cc.derivatives["fatrop"]["nlp_hess_l"](x, p, 0.3, lam_g),
                     vm.derivatives["fatrop"]["nlp_hess_l"](x, p, 0.3, lam_g)):
         _close(a, b)
+
+
+def test_implicit_and_explicit_collocation_reach_the_same_optimum():
+    """Collocating M(q) a = f (``Options.implicit``) instead of the ode's a = M(q)^-1 f changes the rows but not
+    their roots: both NLPs have the same optimum. Ipopt stops both within tol 1e-8 of it (they agree to ~1e-14
+    here: the same Newton steps in other coordinates); 1e-9 and 1e-7 of the peak input leave room for a
+    different last iterate, while a wrong mass matrix or a mis-scaled row moves the optimum by O(1)."""
+    import math
+    from ocp.collocation import solve
+    from ocp.slew_setup import rigid_reference
+    from ocp.transcription import SlewRequest, transcribe
+    model = build_model(load_scene("em-Ke0.2").with_model(modes=2))
+    request = SlewRequest(2.5, math.pi / 4, 24.0, 10.0)
+    out = {}
+    for implicit in (False, True):
+        tr = transcribe(model, Options(K=30, degree=3, scheme="legendre", compiled=False, implicit=implicit))
+        ref = rigid_reference((model,), request, tr)
+        out[implicit] = solve(tr, request, ref.scaling, [model.p], tr.pack_guess(ref.xk, ref.xc, ref.u),
+                              solver="ipopt")
+    a, b = out[False], out[True]
+    assert abs(a.objective - b.objective) <= 1e-9 * abs(a.objective)
+    u_a, u_b = a.signal.values.ravel(), b.signal.values.ravel()
+    assert np.abs(u_a - u_b).max() <= 1e-7 * np.abs(u_a).max()
