@@ -8,6 +8,7 @@ processes load the cached library. The cache folder is ``$FLEXARM_CACHE`` or ``~
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import hashlib
 import os
@@ -59,8 +60,7 @@ def compiled_alone(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Fun
     compiling is ~20x cheaper than with the Jacobian (6-mode NLX ode: 5.6 s against 105 s), and an integrator's
     Newton iteration needs no exact Jacobian. Cached as ``compiled``."""
     library = library_path((fn,), tuple(flags))
-    if not library.exists():
-        _build((fn,), tuple(flags), library)
+    _ensure((fn,), tuple(flags), library)
     return _load_fd(fn.name(), str(library))
 
 
@@ -87,9 +87,21 @@ def library_path(fns: tuple[ca.Function, ...], flags: tuple[str, ...] = ("-O1",)
 @functools.lru_cache(maxsize=128)
 def _compiled(fns: tuple[ca.Function, ...], flags: tuple[str, ...], folder: str) -> tuple[ca.Function, ...]:
     library = library_path(fns, flags)
-    if not library.exists():
-        _build(fns, flags, library)
+    _ensure(fns, flags, library)
     return tuple(ca.external(fn.name(), str(library)) for fn in fns)
+
+
+def _ensure(fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) -> None:
+    """Build ``library`` unless it is cached, one process at a time: the others wait for it (an exclusive lock on
+    ``<library>.lock``) rather than compile it too (the forked jobs of ``flexarm slew`` ask for the same libraries
+    at once on a fresh machine, where a second compile of the same code only slows the first)."""
+    if library.exists():
+        return
+    library.parent.mkdir(parents=True, exist_ok=True)
+    with open(library.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)            # released when the file is closed
+        if not library.exists():
+            _build(fns, flags, library)
 
 
 def _build(fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) -> None:
@@ -102,7 +114,6 @@ def _build(fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) 
         for fn in fns:
             gen.add(fn)
         gen.generate(tmp + os.sep)
-        library.parent.mkdir(parents=True, exist_ok=True)
         partial = Path(tmp, library.name)
         run = subprocess.run([cc, *flags, "-fPIC", "-shared", str(Path(tmp, "flexarm_fn.c")), "-o", str(partial),
                               "-lm"], capture_output=True, text=True)

@@ -279,14 +279,9 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     x = model.rest_state() if x0 is None else np.asarray(x0, dtype=float).copy()
     p = model.p if p is None else np.asarray(p, dtype=float)
     level = model.scene.model.level
-    guarded = stop_when_diverged and level in BREAKDOWN_SLOPE_SQ and "max_slope_sq" in model.output_names
-    ode, measure = _guarded_ode(model, BREAKDOWN_SLOPE_SQ[level]) if guarded else (model.ode, None)
-    if compiled == "auto":
-        compiled = auto_compiled(ode)
-    ode = compiled_alone(ode) if compiled == "ode" else (compile_function(ode) if compiled else ode)
-    output = model.output
-    if compiled and output.n_instructions() > AUTO_COMPILE_INSTRUCTIONS and compiler() is not None:
-        output = compiled_alone(output)
+    guarded = _guarded(model, stop_when_diverged)
+    measure = _guarded_ode(model, BREAKDOWN_SLOPE_SQ[level])[1] if guarded else None
+    ode, output = _evaluated(model, guarded, compiled)
     checked = stop_when_invalid and "max_slope_sq" in model.output_names and level in VALIDITY_LIMITS
     cuts = [b for b in signal.breakpoints() if 0 < b < t_end]
     if checked:
@@ -342,6 +337,31 @@ def simulate(scene_or_model: Scene | Model, signal: DriveSignal, t_end: float, *
     if raise_on_failure and not success:
         raise SimulationFailed(message)
     return traj
+
+
+def compile_ahead(model: Model, compiled: bool | str = "auto", stop_when_diverged: bool = True) -> None:
+    """Compile into the cache (``model.compiled``) what ``simulate(model, ..., compiled=compiled,
+    stop_when_diverged=...)`` loads, without simulating: a job that will need it starts the compiler early
+    (``flexarm slew`` does so in a process of its own while it solves). Nothing to do once it is cached."""
+    _evaluated(model, _guarded(model, stop_when_diverged), compiled)
+
+
+def _guarded(model: Model, stop_when_diverged: bool) -> bool:
+    level = model.scene.model.level
+    return stop_when_diverged and level in BREAKDOWN_SLOPE_SQ and "max_slope_sq" in model.output_names
+
+
+def _evaluated(model: Model, guarded: bool, compiled: bool | str) -> tuple[ca.Function, ca.Function]:
+    """The right-hand side (``_guarded_ode`` when ``guarded``) and the output Function ``simulate`` evaluates for
+    its ``compiled`` (compiled ones loaded, or compiled and cached first)."""
+    ode = _guarded_ode(model, BREAKDOWN_SLOPE_SQ[model.scene.model.level])[0] if guarded else model.ode
+    if compiled == "auto":
+        compiled = auto_compiled(ode)
+    ode = compiled_alone(ode) if compiled == "ode" else (compile_function(ode) if compiled else ode)
+    output = model.output
+    if compiled and output.n_instructions() > AUTO_COMPILE_INSTRUCTIONS and compiler() is not None:
+        output = compiled_alone(output)
+    return ode, output
 
 
 def auto_compiled(ode: ca.Function) -> bool | str:

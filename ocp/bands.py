@@ -82,6 +82,16 @@ def compile_mode(model: Model, runs: int) -> bool | str:
     return "auto"
 
 
+def compile_band_ahead(scene: Scene, points: int) -> None:
+    """Compile into the cache what ``verify_band`` loads for ``points`` runs of ``scene``'s structure (as
+    ``compile_mode`` says), by a batch of two over 1 ms: a job starts the compiler early (``flexarm slew``, in a
+    process of its own while it solves). Nothing to do once it is cached."""
+    model = build_model(scene)
+    if compile_mode(model, points) is True:
+        rest = DriveSignal(np.array([0.0, 1e-3]), np.zeros((2, model.nu)), names=model.input_names)
+        simulate_batch([model, model], [rest, rest], 1e-3, t_out=np.array([0.0, 1e-3]), compiled=True)
+
+
 def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, points: int = 41,
                 random_points: int = 0, high_fidelity_check: bool = False, seed: int = 0,
                 rtol: float = 1e-8, atol: float = 1e-10) -> BandCheck:

@@ -25,9 +25,10 @@ from model.dynamics import build_model
 from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
-from model.simulate import DriveSignal, simulate
+from model.simulate import DriveSignal, compile_ahead, simulate
 from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
                              LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
+from ocp.bands import compile_band_ahead
 from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
 from ocp.comparison import (INSENSITIVITY_POINTS, check_baselines, compare_slews, input_column,
                              insensitivity_band, write_design)
@@ -191,7 +192,10 @@ def _cmd_slew(args) -> int:
     vmax, imax = resolve_limits(scene, args.vmax, args.imax)
     compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
     scene, _ = _resolved(scene, theta_T, DEFAULT_TIME if args.minimum_time else args.time)
-    build_model(high_fidelity(scene))      # here once: every forked verification inherits it (6 modes NLX: 0.6 s)
+    hifi = build_model(high_fidelity(scene))    # here once: every forked verification inherits it (6 modes NLX: 0.6 s)
+    # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
+    compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
+                                and compile_band_ahead(scene, args.insensitivity_points)))
     checked, written = None, ()
     try:
         if args.minimum_time:
@@ -214,9 +218,11 @@ def _cmd_slew(args) -> int:
                          input_column(scene))
             written = ("optimal",)
         comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
+        compiling.result()
     except BaseException:
-        if checked is not None:
-            checked.cancel()
+        for job in (checked, compiling):
+            if job is not None:
+                job.cancel()
         raise
     out = comparison.write(args.out, skip=written)
     print(comparison.table())

@@ -1,11 +1,14 @@
-"""One high-fidelity verification (``ocp.verify.high_fidelity``: 3 more modes, exact shortening) per preset, NLX on
-the single n_g-point rule ("before") and on its panel rule (``model.lagrangian.nlx_tables``, "after"), side by side.
+"""One high-fidelity verification (``ocp.verify.high_fidelity``: 3 more modes, exact shortening) per preset, three
+ways side by side: NLX on the single n_g-point rule in CasADi's virtual machine ("before"), on its panel rule
+(``model.lagrangian.nlx_tables``) in the virtual machine ("after"), and as ``ocp.verify.verify`` runs it by default
+("verify": ``compiled="auto"``, the right-hand side and the outputs compiled to C, finite-difference Jacobian; its
+first run compiles into an empty cache and is reported apart as ``first_run_s``, the time a fresh machine pays once).
 
 For em-Ke0.2 (45 deg in 2.2 s), em-cantilever (45 deg in 4 s) and lab-link (90 deg in 0.6 s): the rigid cycloid
-(``ocp.inverse.rigid_design``) verified over [0, 2T] with the defaults of ``ocp.verify.verify`` (CVODES BDF,
-rtol 1e-8, atol 1e-10, CasADi's virtual machine): a first run of each (it builds the integrator and the ode's
-Jacobian), then before and after in turn, ``--repeat`` times each; the medians of the repeated wall times, the
-first runs, the CPU seconds (the process's own: steadier than the wall on a shared machine), the ode's instructions and its Jacobian's, CVODES' steps, and the residual amplitudes of both.
+(``ocp.inverse.rigid_design``) verified over [0, 2T] (CVODES BDF, rtol 1e-8, atol 1e-10): a first run of each (it
+builds the integrator and the ode's Jacobian, or compiles), then the three in turn, ``--repeat`` times each; the
+medians of the repeated wall times, the first runs, the CPU seconds (the process's own: steadier than the wall on
+a shared machine), the ode's instructions and its Jacobian's, CVODES' steps, and the residual amplitudes.
 
     nice python scripts/bench_hifi.py [--repeat 3] [--only em-Ke0.2 ...] [--json docs/bench_hifi.json]
 """
@@ -15,7 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import platform
+import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -39,10 +44,10 @@ def hifi_model(scene, panels: bool) -> dynamics.Model:
     return dynamics.build_model(scene, form="quadrature" if panels else "single-rule")
 
 
-def _timed(model, signal, T, theta, scene) -> tuple:
+def _timed(model, signal, T, theta, scene, compiled) -> tuple:
     """(wall s, CVODES steps, residual amplitude [m], trajectory, CPU s) of one verification run over [0, 2T]."""
     start, cpu = time.perf_counter(), time.process_time()
-    traj = simulate(model, signal, 2 * T)
+    traj = simulate(model, signal, 2 * T, compiled=compiled)
     residual = residual_metrics(traj, T, theta, scene).residual_amplitude
     return time.perf_counter() - start, traj.stats["nsteps"], residual, traj, time.process_time() - cpu
 
@@ -52,12 +57,15 @@ def run_case(name: str, repeat: int) -> dict:
     scene = load_scene(name)
     hifi = high_fidelity(scene)
     signal = rigid_design(scene, make_profile("cycloidal", theta, T)).signal
-    models = {"before": hifi_model(hifi, False), "after": hifi_model(hifi, True)}
-    first = {k: _timed(m, signal, T, theta, hifi)[0] for k, m in models.items()}
-    runs = {k: [] for k in models}
-    for _ in range(repeat):
-        for key, m in models.items():       # in turn, so a drift of the machine's speed hits both alike
-            runs[key].append(_timed(m, signal, T, theta, hifi))
+    models = {"before": hifi_model(hifi, False), "after": hifi_model(hifi, True), "verify": hifi_model(hifi, True)}
+    compiled = {"before": False, "after": False, "verify": "auto"}
+    with tempfile.TemporaryDirectory() as cache:
+        os.environ["FLEXARM_CACHE"] = cache     # "verify"'s first run compiles as on a fresh machine
+        first = {k: _timed(m, signal, T, theta, hifi, compiled[k])[0] for k, m in models.items()}
+        runs = {k: [] for k in models}
+        for _ in range(repeat):
+            for key, m in models.items():       # in turn, so a drift of the machine's speed hits all alike
+                runs[key].append(_timed(m, signal, T, theta, hifi, compiled[key]))
     row = {"theta_T_rad": theta, "T_s": T, "modes": hifi.model.modes}
     for key, m in models.items():
         row[key] = {"wall_s": float(np.median([r[0] for r in runs[key]])), "wall_s_runs": [r[0] for r in runs[key]],
@@ -70,6 +78,9 @@ def run_case(name: str, repeat: int) -> dict:
     row["speedup_cpu"] = row["before"]["cpu_s"] / row["after"]["cpu_s"]
     row["residual_difference_m"] = abs(row["after"]["residual_m"] - row["before"]["residual_m"])
     row["max_tip_difference_m"] = float(np.max(np.abs(tips[0] - tips[1])))
+    row["verify_speedup_cpu"] = row["after"]["cpu_s"] / row["verify"]["cpu_s"]
+    row["verify_residual_difference_m"] = abs(row["verify"]["residual_m"] - row["after"]["residual_m"])
+    row["verify_max_tip_difference_m"] = float(np.max(np.abs(tips[2] - tips[1])))
     return row
 
 
@@ -83,7 +94,8 @@ def main():
     out = json.loads(path.read_text()) if path.exists() else {"cases": {}}
     out.update({"casadi": casadi.__version__, "python": platform.python_version(),
                 "date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M"), "repeat": args.repeat,
-                "integrator": "cvodes BDF, rtol 1e-8, atol 1e-10, virtual machine (ocp.verify.verify defaults)"})
+                "integrator": "cvodes BDF, rtol 1e-8, atol 1e-10; before/after in the virtual machine, verify as "
+                              "ocp.verify.verify runs it (compiled='auto')"})
     for name in args.only or CASES:
         row = run_case(name, args.repeat)
         out["cases"][name] = row
@@ -91,8 +103,9 @@ def main():
               f"after {row['after']['wall_s']:.2f} s ({row['after']['ode_instructions']}), "
               f"x{row['speedup']:.2f} (CPU {row['before']['cpu_s']:.2f} / {row['after']['cpu_s']:.2f} s, "
               f"x{row['speedup_cpu']:.2f}); residual {row['after']['residual_m']:.6e} m, "
-              f"differs by {row['residual_difference_m']:.1e} m, tip by {row['max_tip_difference_m']:.1e} m",
-              flush=True)
+              f"differs by {row['residual_difference_m']:.1e} m, tip by {row['max_tip_difference_m']:.1e} m; verify "
+              f"{row['verify']['wall_s']:.2f} s (CPU {row['verify']['cpu_s']:.2f} s, first run with its compile "
+              f"{row['verify']['first_run_s']:.1f} s), residual {row['verify']['residual_m']:.6e} m", flush=True)
         path.write_text(json.dumps(out, indent=2) + "\n")
 
 

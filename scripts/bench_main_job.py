@@ -1,6 +1,7 @@
 """The README's main job as a new user meets it: ``flexarm slew`` on the default scene, first run with an empty
 compiled-code cache, then a second run that finds the cache, each a process of its own; wall time of the job and
-of each stage (from the progress lines the job prints on stderr).
+of each stage (from the progress lines the job prints on stderr), and the CPU seconds of the job's processes and
+compilers (steadier than the wall on a shared machine; the 1-minute load average before each run is recorded).
 
     python scripts/bench_main_job.py [--runs 1] [--against DIR] [--json docs/main_job_time.json] [-- EXTRA ARGS]
 
@@ -16,6 +17,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -35,12 +37,13 @@ def run_job(cache: str, extra: list[str], source: Path | None = None) -> dict:
     command = ([sys.executable, "-m", "ocp.cli"] if source is None
                else [sys.executable, "-c", AGAINST.format(str(source))])
     with tempfile.TemporaryDirectory() as out:
-        start = time.perf_counter()
+        load, before, start = os.getloadavg()[0], resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
         proc = subprocess.run([*command, "slew", *extra, "--out", out], capture_output=True, text=True,
                               env={**os.environ, "FLEXARM_CACHE": cache})
-        wall = time.perf_counter() - start
+        wall, after = time.perf_counter() - start, resource.getrusage(resource.RUSAGE_CHILDREN)
     stages = [(float(m.group(1)), m.group(2)) for m in map(STAGE.match, proc.stderr.splitlines()) if m]
-    return {"wall_s": wall, "exit": proc.returncode, "stages": stages,
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return {"wall_s": wall, "cpu_s": cpu, "exit": proc.returncode, "stages": stages, "load_before": load,
             "table": [line for line in proc.stdout.splitlines() if line.strip()]}
 
 
@@ -63,8 +66,10 @@ def main() -> None:
         for which in ("first", "second"):
             walls = [p[which]["wall_s"] for p in runs]
             medians[label, which] = statistics.median(walls)
+            cpu = statistics.median(p[which]["cpu_s"] for p in runs)
             print(f"{label}, {which} run: median {medians[label, which]:.1f} s over {len(walls)} "
-                  f"(min {min(walls):.1f}, max {max(walls):.1f}); exit {[p[which]['exit'] for p in runs]}")
+                  f"(min {min(walls):.1f}, max {max(walls):.1f}), CPU {cpu:.1f} s (the job's processes and "
+                  f"compilers); exit {[p[which]['exit'] for p in runs]}")
             last, prev = runs[-1][which]["stages"], 0.0
             for t, text in last:
                 print(f"    [{t:7.1f} s] (+{t - prev:5.1f}) {text[:100]}")
@@ -75,7 +80,7 @@ def main() -> None:
             print(f"{which} run: {medians[f'against {args.against}', which] / medians['this tree', which]:.2f}x "
                   "faster here")
     if args.json:
-        args.json.write_text(json.dumps({"command": ["flexarm", "slew", *args.extra],
+        args.json.write_text(json.dumps({"command": ["flexarm", "slew", *args.extra], "load_after": os.getloadavg(),
                                          "runs": {k: v for k, v in pairs.items()}}, indent=1))
 
 

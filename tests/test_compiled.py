@@ -113,3 +113,37 @@ def test_a_large_output_is_compiled_with_the_right_hand_side(small_model, tmp_pa
     assert library_path((small_model.output,)).exists()
     vm = map_outputs(small_model.output, traj.x, traj.u, small_model.p)
     np.testing.assert_allclose(traj.y, vm, rtol=1e-12, atol=1e-12 * np.abs(vm).max())
+
+
+def test_processes_asking_for_one_library_at_once_compile_it_once(small_model, tmp_path, monkeypatch):
+    """Forked jobs that ask for the same uncompiled library at once: one compiles it, the other waits for it (the
+    lock) and loads it; both evaluate the same function."""
+    import time
+    from model.compiled import compiled_alone
+    from ocp.parallel import fork_map
+    compiled_module = sys.modules["model.compiled"]
+    builds, real = tmp_path / "builds.txt", compiled_module._build
+
+    def counted(*args):
+        with open(builds, "a") as fh:
+            fh.write("x")
+        time.sleep(0.5)                                 # hold the lock while the other process asks
+        real(*args)
+    monkeypatch.setattr(compiled_module, "_build", counted)
+    x = np.linspace(0.1, 0.5, small_model.nx)
+    out = fork_map(lambda _: np.array(compiled_alone(small_model.ode)(x, 0.3, small_model.p)).ravel(), range(2),
+                   workers=2)
+    assert builds.read_text() == "x"
+    np.testing.assert_array_equal(out[0], out[1])
+
+
+def test_compile_ahead_compiles_what_simulate_then_loads(small_model, monkeypatch):
+    """``compile_ahead`` leaves in the cache every library ``simulate`` with the same ``compiled`` loads: the run
+    after it compiles nothing (a build would raise here)."""
+    from model.simulate import compile_ahead
+    compile_ahead(small_model, compiled=True)
+
+    def no_build(*args):
+        raise AssertionError("simulate compiled a library that compile_ahead did not")
+    monkeypatch.setattr(sys.modules["model.compiled"], "_build", no_build)
+    assert simulate(small_model, DriveSignal([0.0, 0.5, 1.0], [0.0, 2.0, 0.0]), 2.0, compiled=True).success

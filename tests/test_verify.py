@@ -136,3 +136,21 @@ def test_a_trajectory_that_stops_before_T_has_no_residual_window():
                       ("torque",), False, "integrator failed at t = 1")
     with pytest.raises(SimulationFailed, match="before the slew time"):
         residual_metrics(traj, 2.0, 0.5)
+
+
+@pytest.mark.skipif(__import__("model.compiled", fromlist=["compiler"]).compiler() is None, reason="no C compiler")
+def test_compile_band_ahead_compiles_what_verify_band_then_loads(tmp_path, monkeypatch):
+    """``ocp.bands.compile_band_ahead`` leaves in the cache what ``verify_band``'s compiled batches load (11 points:
+    compiled, ``compile_mode``), so the band check after it compiles nothing (a build would raise)."""
+    import sys
+    from ocp.bands import compile_band_ahead, verify_band
+    monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path))
+    scene = load_scene("em-Ke0.2").with_model(modes=1, shortening="none")     # LIN, 1 mode: compiles in < 1 s
+    compile_band_ahead(scene, 11)
+
+    def no_build(*args):
+        raise AssertionError("verify_band compiled a library that compile_band_ahead did not")
+    monkeypatch.setattr(sys.modules["model.compiled"], "_build", no_build)
+    signal = rigid_design(scene, make_profile("cycloidal", math.pi / 8, 0.5)).signal
+    check = verify_band(scene, signal, 0.5, math.pi / 8, {"arm.EI": (0.9 * scene.arm.EI, 1.1 * scene.arm.EI)}, 11)
+    assert np.all(np.isfinite(check.residual))
