@@ -111,11 +111,14 @@ def default_intervals(scene: Scene, T: float, degree: int = 3, scheme: str = "le
 
 
 IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-8, "max_iter": 500, "linear_solver": "mumps",
-                 "mumps_pivtol": 1e-3}
+                 "mumps_pivtol": 1e-3, "mumps_permuting_scaling": 0}
 """Ipopt's options for the slew NLP. mumps_pivtol 1e-3 (Ipopt's default 1e-6 pivots for sparsity): with the
 default, MUMPS's inertia count on these KKT systems was unreliable, Ipopt regularised the Hessian by ~1e-4 at
 every iteration and crept (em-Ke0.2, 3 modes, 45 deg in 4 s: not converged in 240 s; lab-link 73 iterations);
-pivoting for stability solves every case of scripts/bench_solvers_presets.py in 3-17 iterations."""
+pivoting for stability solves every case of scripts/bench_solvers_presets.py in 3-17 iterations.
+mumps_permuting_scaling 0 (no maximum-weight matching in MUMPS's analysis): the matching took 5.5 of the 7 s
+Ipopt spent before its first iteration on an 11-sample robust slew, and on every preset's slew the iterations
+and the optimum are the same without it (scripts/bench_mumps_scaling.py)."""
 
 
 FATROP_OPTIONS = {"print_level": 0, "tol": 1e-8, "max_iter": 500}

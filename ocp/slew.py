@@ -28,12 +28,13 @@ from __future__ import annotations
 import functools
 import logging
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from model.dynamics import build_model
-from model.errors import InfeasibleSlew, InputError
+from model.errors import InfeasibleSlew, InputError, SolverFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, simulate
 from ocp.baselines import shaper_tuning
@@ -42,6 +43,7 @@ from ocp.collocation import (DEGREES, MAX_K, CollocationSolution, NLPInfeasible,
 from ocp.inverse import resolve_limits, round_up, shortest_feasible_time
 from ocp.shaping import make_shaper
 from ocp.slew_result import SlewResult, verify_slew
+from ocp.verify import LIMIT_RTOL
 from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
 from ocp.transcription import Options, SlewRequest, transcribe
 
@@ -51,6 +53,12 @@ log = logging.getLogger(__name__)
 REFINE_TOL = 1e-4
 """Refine the mesh while the re-simulated vibration energy at T is above this fraction of the rigid design's
 (an amplitude of 1 % of the rigid residual), and above 4 x what the collocation promised."""
+
+CURRENT_RETRIES = 2
+"""How often a slew whose re-simulated peak current breaks imax is solved again with the NLP's current bound
+lowered by that overshoot: the NLP bounds the current at its collocation points and knots only, and between them,
+or with the motor inductance an optimisation scene may leave out, it reads higher (em-Ke0.2's minimum-time slew at
+10 A: 10.06 A re-simulated)."""
 DEFAULT_WEIGHTS = {"vib": 1.0, "smooth": 1e-6, "kink": 1e-7, "copper": 0.0, "time": 1.0}
 """Objective weights (see ocp.transcription): vibration energy at T over E_ref (the rigid design's peak
 vibration energy during the slew), slope int (du~/dtau)^2 dtau and kinks int (d^2u~/dtau^2)^2 dtau of
@@ -146,12 +154,48 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                  compiled, {**DEFAULT_WEIGHTS, **(weights or {})}, solver, solver_options,
                  fatrop_time_cap, raise_infeasible)
     done = _refined_solve(slew, refinement_meshes(K, degree, max_K), verify_result and refine, max_K)
-    sol = done.solution
-    res = SlewResult(scene, theta_T, T, sol.signal, sol.solver, sol.status, sol.iterations, sol.solve_time_s,
-                     done.total_solve_time_s, sol.objective, sol, done.K, done.degree, scheme, hold, opt_scene, choice,
-                     vmax, imax, refinements=done.history, note="; ".join(note + done.notes), robust=band or None,
-                     mesh_resolved=done.mesh_resolved)
-    return verify_slew(res) if verify_result else res
+
+    def result(done: _Refined, notes: list[str]) -> SlewResult:
+        sol = done.solution
+        res = SlewResult(scene, theta_T, T, sol.signal, sol.solver, sol.status, sol.iterations, sol.solve_time_s,
+                         done.total_solve_time_s, sol.objective, sol, done.K, done.degree, scheme, hold, opt_scene,
+                         choice, vmax, imax, refinements=done.history, note="; ".join(note + done.notes + notes),
+                         robust=band or None, mesh_resolved=done.mesh_resolved)
+        return verify_slew(res) if verify_result else res
+
+    def resolve(nlp_imax: float, prev: SlewResult) -> SlewResult:
+        tight = dataclasses.replace(slew, request=dataclasses.replace(request, imax=nlp_imax))
+        again = _refined_solve(tight, [(prev.K, prev.degree)], False, max_K, start=prev.collocation)
+        return result(dataclasses.replace(again, history=prev.refinements + again.history, notes=done.notes,
+                                          total_solve_time_s=prev.total_solve_time_s + again.total_solve_time_s,
+                                          mesh_resolved=prev.mesh_resolved), [])
+
+    return _within_current_limit(result(done, []), resolve)
+
+
+def _within_current_limit(res: SlewResult, resolve) -> SlewResult:
+    """``res``, or while its re-simulated peak current (scene or high-fidelity scene) breaks imax, up to
+    CURRENT_RETRIES times ``resolve(nlp_imax, previous result)``: the slew solved again with the NLP's current
+    bound lowered by the overshoot. The result's imax stays the request's; its note says what was done, and when
+    the tighter bound has no solution the last result is kept (its verdict says that it breaks imax)."""
+    nlp_imax, notes = res.imax, []
+    for _ in range(CURRENT_RETRIES if res.imax is not None and res.verification else 0):
+        peak = max((v.peak_current for v in res.verification.values() if v.peak_current is not None), default=None)
+        if peak is None or peak <= res.imax * (1 + LIMIT_RTOL):
+            break
+        nlp_imax *= res.imax / peak * (1 - LIMIT_RTOL / 2)
+        log.info(f"re-simulated peak current {peak:.4g} A > imax {res.imax:g} A: solving again with the NLP's "
+                 f"current bound at {nlp_imax:.4g} A")
+        try:
+            again = resolve(nlp_imax, res)
+        except (InfeasibleSlew, SolverFailed) as exc:
+            notes.append(f"re-simulated peak current {peak:.4g} A > imax; with the NLP's bound at {nlp_imax:.4g} A "
+                         f"no slew was found ({exc})")
+            break
+        notes.append(f"re-simulated peak current {peak:.4g} A > imax: the NLP's current bound lowered to "
+                     f"{nlp_imax:.4g} A")
+        res = again
+    return dataclasses.replace(res, note="; ".join([res.note] * bool(res.note) + notes)) if notes else res
 
 
 def _mesh(scene: Scene, T: float, K: int | None, degree: int | None, scheme: str, robust: bool,
@@ -193,11 +237,13 @@ def _solve(slew: _Slew, K: int, degree: int, prev: CollocationSolution | None):
     return sol, models[0], ref.E_rigid_T[0]
 
 
-def _refined_solve(slew: _Slew, meshes: list[tuple[int, int]], refine: bool, max_K: int) -> _Refined:
-    """Solve on each mesh of ``meshes`` in turn while (``refine``) the re-simulated vibration energy at T exceeds
-    both 4 x the collocation's and REFINE_TOL x the rigid design's; mesh_resolved False when the last mesh still
-    does. An infeasible NLP is an InfeasibleSlew (with the shortest time when the first solve found it)."""
-    history, notes, total, sol = [], [], 0.0, None
+def _refined_solve(slew: _Slew, meshes: list[tuple[int, int]], refine: bool, max_K: int,
+                   start: CollocationSolution | None = None) -> _Refined:
+    """Solve on each mesh of ``meshes`` in turn (the first warm-started from ``start``, else the rigid design)
+    while (``refine``) the re-simulated vibration energy at T exceeds both 4 x the collocation's and REFINE_TOL x
+    the rigid design's; mesh_resolved False when the last mesh still does. An infeasible NLP is an InfeasibleSlew
+    (with the shortest time when the first solve found it)."""
+    history, notes, total, sol = [], [], 0.0, start
     T = slew.request.T
     for n, (K, degree) in enumerate(meshes):
         try:
@@ -209,7 +255,7 @@ def _refined_solve(slew: _Slew, meshes: list[tuple[int, int]], refine: bool, max
             # the minimum-time slew knows the input and current limits only: under a theta_dot or tip bound its
             # time is not a feasible one
             shortest = (minimum_time_slew(slew.scene, r.theta_T, r.umax, r.imax, electrical=slew.electrical).T
-                        if n == 0 and r.thd_max is None and r.tip_max is None else None)
+                        if n == 0 and start is None and r.thd_max is None and r.tip_max is None else None)
             raise _infeasible(slew.scene, r, shortest) from None
         total += sol.solve_time_s
         if sol.note:
@@ -325,18 +371,22 @@ def verified_minimum_time(scene: Scene, theta_T: float, vmax=None, imax=None, *,
     EI shapers tuned to the drive-connected mode (the bound plus each shaper's duration [s])."""
     vmax, imax = resolve_limits(scene, vmax, imax)
     band = robust_band(scene, robust)
-    mt = minimum_time_slew(scene, theta_T, vmax, imax, robust=band, **options)
-    sol = mt.solution
-    K = sol.t.size - 1
-    degree = sol.x_colloc.shape[2]
-    opt_scene, choice = optimisation_scene(scene, mt.T, K, options.get("electrical", "auto"))
     bound = rigid_minimum_time(scene, theta_T, vmax, imax)
-    times = {"T": mt.T, "rigid_bound": bound}
+    shaped = {}
     if not scene.model.rigid and bound is not None:
         f, zeta = shaper_tuning(scene)
-        for name in ("zvd", "ei"):
-            times[f"{name}_shaped_bang_bang"] = bound + make_shaper(name, f, zeta).duration
-    return verify_slew(SlewResult(scene, theta_T, mt.T, sol.signal, sol.solver, sol.status, sol.iterations,
-                                  sol.solve_time_s, sol.solve_time_s, sol.objective, sol, K, degree,
-                                  options.get("scheme", "legendre"), "linear", opt_scene, choice, vmax, imax,
-                                  note=sol.note, robust=band or None, minimum_time=times))
+        shaped = {f"{name}_shaped_bang_bang": bound + make_shaper(name, f, zeta).duration for name in ("zvd", "ei")}
+
+    def result(nlp_imax, prev: SlewResult | None = None) -> SlewResult:
+        mt = minimum_time_slew(scene, theta_T, vmax, nlp_imax, robust=band, **options)
+        sol = mt.solution
+        K = sol.t.size - 1
+        opt_scene, choice = optimisation_scene(scene, mt.T, K, options.get("electrical", "auto"))
+        total = sol.solve_time_s + (prev.total_solve_time_s if prev is not None else 0.0)
+        return verify_slew(SlewResult(scene, theta_T, mt.T, sol.signal, sol.solver, sol.status, sol.iterations,
+                                      sol.solve_time_s, total, sol.objective, sol, K, sol.x_colloc.shape[2],
+                                      options.get("scheme", "legendre"), "linear", opt_scene, choice, vmax, imax,
+                                      note=sol.note, robust=band or None,
+                                      minimum_time={"T": mt.T, "rigid_bound": bound, **shaped}))
+
+    return _within_current_limit(result(imax), result)
