@@ -132,3 +132,17 @@ def test_minimum_time_slew_is_shorter_than_the_cycloid_and_verified_quiet():
     assert abs(v.metrics.angle_error_T) < 1e-3
     rigid = baselines(scene, theta_T, t_cyc, 24.0, 10.0)["rigid"]
     assert v.metrics.residual_amplitude < _residual(scene, rigid.signal, t_cyc, theta_T)
+
+
+def test_a_minimum_time_slew_at_the_current_limit_stays_within_it_on_re_simulation():
+    """The NLP bounds the current at its collocation points and knots only; at the minimum time the current rides
+    the limit, and between the points the re-simulated current reads higher (here 10.12 A at K = 40). The slew is
+    then solved again with the NLP's bound lowered by the overshoot, so the verdicts (re-simulated, on the scene
+    and the high-fidelity scene, tolerance LIMIT_RTOL) say within limits, and the note says what was done."""
+    from ocp.slew import verified_minimum_time
+    from ocp.verify import LIMIT_RTOL
+    r = verified_minimum_time(load_scene("em-Ke0.2").with_model(modes=1), math.pi / 4, 24.0, 10.0, K=40)
+    assert "current bound lowered" in r.note
+    for verdict in r.verdicts.values():
+        assert verdict.limits.within_limits and verdict.limits.peak_current <= 10.0 * (1 + LIMIT_RTOL)
+    assert r.verified
