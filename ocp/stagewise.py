@@ -28,11 +28,13 @@ import scipy.sparse as sp
 
 from model.compiled import compiled_functions, compiler, library_path
 
-COMPILE_MIN_INSTANCES = 2000
+COMPILE_MIN_INSTANCES = 2500
 """``compiled="auto"`` compiles a block whose Function an NLP evaluates at least this many times an iteration
-(K x its instances a stage), unless its library is cached already: one collocation point of a 3-mode NL4 arm
-compiles in ~9 s and then evaluates its derivatives ~12x faster than the virtual machine (BENCHMARKS.md,
-"Block-wise derivatives"), so below this many instances a solve does not win its compile back."""
+(K x its instances a stage), unless its library is cached already. One collocation point of a 3-mode NL4 arm
+compiles in 10-16 s and then evaluates its Hessian ~14x faster than the virtual machine, which repays the compile
+after ~76 thousand point Hessians (``scripts/bench_blocks.py``; sooner with the Jacobians it speeds up too): about
+one solve of 20-30 iterations, a robust slew's, at this many points (an 11-sample robust slew, K = 90, degree 3, has 2,970). The library then
+serves every later NLP of the structure."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -90,7 +92,7 @@ def _pattern(M: ca.SX) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(r, int), np.asarray(c, int)
 
 
-def _block_functions(fn: ca.Function) -> tuple[tuple[ca.Function, ...], tuple, tuple]:
+def block_functions(fn: ca.Function) -> tuple[tuple[ca.Function, ...], tuple, tuple]:
     """The value, Jacobian, gradient and Lagrangian Functions of one instance of ``fn(v, q) -> (g, L)``, with the
     patterns of its Jacobian and Hessian in v."""
     v, q = ca.SX.sym("v", fn.size1_in(0)), ca.SX.sym("q", fn.size1_in(1))
@@ -177,7 +179,7 @@ def _piece(fn: ca.Function, inputs: ca.SX, variables: ca.SX, params: ca.SX, P: c
     """A block (or the terminal) laid out over the NLP: its ``inputs`` (nv, n) in the ``variables`` of one stage,
     repeated at the NLP's columns ``column_offsets`` (one a stage) + the variable's place, ``grow`` the NLP rows
     (ng_b, n x stages)."""
-    fns, J, H = _block_functions(fn)
+    fns, J, H = block_functions(fn)
     if _compile_wanted(fns, grow.shape[1], compiled, flags):
         fns = compiled_functions(fns, flags)
     A1, c1 = _affine(inputs, variables, fn.name())
