@@ -192,27 +192,29 @@ def _cmd_slew(args) -> int:
     vmax, imax = resolve_limits(scene, args.vmax, args.imax)
     compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
     scene, _ = _resolved(scene, theta_T, DEFAULT_TIME if args.minimum_time else args.time)
-    hifi = build_model(high_fidelity(scene))    # here once: every forked verification inherits it (6 modes NLX: 0.6 s)
-    # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
-    compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
-                                and compile_band_ahead(scene, args.insensitivity_points)))
-    checked, written = None, ()
+    checked = compiling = None
+    written = ()
     try:
+        if not args.minimum_time:
+            # the baselines do not depend on the optimal design: checked on the other core while it is solved (the
+            # rigid design's high-fidelity check is the slew's own)
+            checked = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax,
+                                                     args.insensitivity_points,
+                                                     insensitivity_band(robust_band(scene, args.robust)),
+                                                     rigid_high_fidelity=False))
+        hifi = build_model(high_fidelity(scene))    # once here: the slew's forked checks inherit it (0.6 s each)
+        # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
+        compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
+                                    and compile_band_ahead(scene, args.insensitivity_points)))
         if args.minimum_time:
             result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust, K=args.K,
                                            degree=args.degree or 3, scheme=args.scheme, solver=args.solver,
                                            compiled=compiled)
         else:
-            # the baselines do not depend on the optimal design: checked on the other core while it is solved (the
-            # rigid design's high-fidelity check is the slew's own); meanwhile the optimal design's files are written
-            checked = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax,
-                                                     args.insensitivity_points,
-                                                     insensitivity_band(robust_band(scene, args.robust)),
-                                                     rigid_high_fidelity=False))
             result = optimal_slew(scene, theta_T, args.time, vmax, imax, K=args.K, degree=args.degree,
                                   scheme=args.scheme, solver=args.solver, robust=args.robust, hold=args.hold,
                                   compiled=compiled)
-            v = result.verification
+            v = result.verification             # its files are written while the baselines are checked
             write_design(Path(args.out), "optimal", result.signal,
                          {"model": v["same"], "high-fidelity": v["high_fidelity"]}, result.T, theta_T,
                          input_column(scene))

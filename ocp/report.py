@@ -31,6 +31,7 @@ UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current":
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
+    fig.set_layout_engine(None)     # else savefig lays the figure out again in a dry draw: 94 -> 67 ms, same bytes
     fig.savefig(path, dpi=120, pil_kwargs={"compress_level": 1})   # fastest zlib: 0.18 -> 0.15 s, 1.2x bytes
     plt.close(fig)
     return path
