@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import enum
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -150,7 +150,9 @@ class CollocationSolution:
     interval (K,) for zoh; u_colloc (K, d) input at the collocation points; current_colloc (S, K, d) and
     current_knots (S, K+1) [A] (NaN for a torque drive); vibration_energy (S,) [J] at T; objective (-);
     signal: the exported DriveSignal (same hold as transcribed); stats: solver, status, iterations,
-    solve_time_s, fallback note.
+    solve_time_s, fallback note; evaluation_s: the wall seconds the solver spent evaluating each NLP Function
+    ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l", ...: the solver's own statistics; the rest of
+    solve_time_s is its set-up and linear algebra).
     """
 
     T: float
@@ -172,6 +174,7 @@ class CollocationSolution:
     solve_time_s: float
     note: str = ""
     w_opt: np.ndarray | None = field(default=None, repr=False)
+    evaluation_s: dict = field(default_factory=dict)
 
 
 class Outcome(enum.Enum):
@@ -194,12 +197,13 @@ class NLPInfeasible(SolverFailed):
 class SolverRun:
     """One nlpsol call: ``status`` (the solver's return status; fatrop's success as "Solve_Succeeded"),
     ``iterations``, the variables ``x`` (n_var,) and objective ``f`` as handed to the solver (None, NaN when the
-    call raised)."""
+    call raised) and ``evaluation_s`` the seconds spent in each NLP Function (``CollocationSolution``)."""
 
     status: str
     iterations: int
     x: np.ndarray | None
     f: float
+    evaluation_s: dict = field(default_factory=dict)
 
     @property
     def outcome(self) -> Outcome:
@@ -219,7 +223,9 @@ def _run(S: ca.Function, args: dict) -> SolverRun:
     status = str(st.get("return_status", "?"))
     if st.get("success", False) and status == "0":     # fatrop reports its success as return status 0
         status = "Solve_Succeeded"
-    return SolverRun(status, int(st.get("iter_count", 0) or 0), np.array(res["x"]).ravel(), float(res["f"]))
+    evaluation_s = {k[len("t_wall_"):]: float(v) for k, v in st.items() if k.startswith("t_wall_nlp") and v}
+    return SolverRun(status, int(st.get("iter_count", 0) or 0), np.array(res["x"]).ravel(), float(res["f"]),
+                     evaluation_s)
 
 
 def _options(name: str, options: dict | None) -> dict:
@@ -266,8 +272,8 @@ def solve(tr, request, scaling, ps, guess: np.ndarray, weights: dict | None = No
     if out.outcome is not Outcome.SOLVED:
         error = NLPInfeasible if out.outcome is Outcome.INFEASIBLE else SolverFailed
         raise error(f"{solver} did not solve the slew NLP (K = {tr.K}, degree {tr.d})", out.status, out.iterations)
-    return _solution(tr, out.x, out.f / tr.objective_scale, request, scaling, ps, solver, out.status, out.iterations,
-                       elapsed, note)
+    return replace(_solution(tr, out.x, out.f / tr.objective_scale, request, scaling, ps, solver,
+                           out.status, out.iterations, elapsed, note), evaluation_s=out.evaluation_s)
 
 
 def _solution(tr, v, objective: float, request, scaling, ps, solver: str, status: str, iterations: int,

@@ -8,7 +8,8 @@ the high-fidelity scene, the dense band check): first on an empty compiled-code 
 machine pays, compiling included), then on the cache that run filled ("second"). ``--against DIR``: the same
 with another source tree (e.g. ``git archive <commit> | tar -x -C DIR``), interleaved with this one's runs, so
 that the ratio is measured side by side. Reported per run: wall time of the call, the solve's own time
-(``solve_time_s``), iterations, solver, objective, the worst re-simulated residual over the band and the verdicts.
+(``solve_time_s``) and how much of it the solver spent evaluating each NLP Function (where the tree reports it),
+iterations, solver, objective, the worst re-simulated residual over the band and the verdicts.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ r = optimal_slew(load_scene("em-Ke0.2"), math.pi / 4, 2.2, 24.0, 10.0, robust={"
 wall = time.perf_counter() - t
 print(json.dumps({"wall_s": wall, "solve_s": r.solve_time_s, "iterations": r.iterations, "solver": r.solver,
                   "objective": r.objective, "K": r.K, "degree": r.degree,
+                  "evaluation_s": getattr(r.collocation, "evaluation_s", None),
                   "band_worst_m": {k: c.worst for k, c in r.band_check.items()},
                   "verdicts": {k: v.ok for k, v in r.verdicts.items()}}))
 """
