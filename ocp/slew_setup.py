@@ -54,6 +54,18 @@ class RigidReference:
     E_rigid_T: list
 
 
+def energy_weights(models) -> np.ndarray:
+    """Each sample's weight in a robust slew's objective (S,): (f_1 / f_1,s)^2, f_1,s the first drive-connected
+    natural frequency of sample s (``model.analysis.drive_modes``) and f_1 the first sample's (the nominal's).
+    A mode's energy is 1/2 m omega^2 A^2, so the weighted energies compare squared amplitudes, which the band's
+    residual check judges: the worst unweighted energy let the amplitude grow toward the soft end of a wide EI
+    band (BENCHMARKS.md, "Robust slews"). All 1 for one sample or a rigid arm."""
+    if len(models) == 1 or models[0].n_modes == 0:
+        return np.ones(len(models))
+    f = np.array([drive_modes(m).natural_frequency_hz[0] for m in models])
+    return (f[0] / f) ** 2
+
+
 def rigid_reference(models, request: SlewRequest, mesh) -> RigidReference:
     """Simulate the rigid cycloidal design of ``request`` (on the first sample's scene) on every sample model at
     the knot and collocation times of ``mesh`` (K, d, tau, opts.hold: a Transcription); derive the scales (module
@@ -102,7 +114,7 @@ def rigid_reference(models, request: SlewRequest, mesh) -> RigidReference:
         u[-1] = 0.0
     else:
         u = design.signal((t_k[:-1] + t_k[1:]) / 2)[:, 0] / u_scale
-    return RigidReference(Scaling(xscale, u_scale, i_scale, E_ref), xk, xc, u,
+    return RigidReference(Scaling(xscale, u_scale, i_scale, E_ref, energy_weights(models)), xk, xc, u,
                           [float(np.interp(T, tr_.t, e)) for tr_, e in zip(trajs, E)])
 
 

@@ -47,7 +47,8 @@ point and at every knot, optionally theta_dot and tip deflection there.
 Objective (dimensionless, documented weights)::
 
     w_vib * E(T) / E_ref          vibration_energy output at T (U + 1/2 q_dot' M_qq q_dot) [J] over E_ref [J],
-                                   mean over samples, or the worst one via an epigraph variable
+                                   each sample's weighted (``Scaling.E_weights``), mean over samples, or the
+                                   worst one via an epigraph variable
   + w_smooth * int_0^1 (du~/dtau)^2 dtau     (linear hold: sum s~_k^2 / h; zoh: sum of squared jumps / h)
   + w_kink * int_0^1 (d^2u~/dtau^2)^2 dtau  (sum over the knots of (s~_k - s~_{k-1})^2 / h^3, the kinks from
                                               rest at 0 and to the zero input after T included; zoh: of the
@@ -137,12 +138,14 @@ class SlewRequest:
 @dataclass(frozen=True, eq=False)
 class Scaling:
     """x = xscale x~ (xscale (nx,), SI units of each state), input = u_scale u~ [V or N m], the current rows in
-    units of i_scale [A], the vibration energy in units of E_ref [J] (see the module docstring)."""
+    units of i_scale [A], the vibration energy in units of E_ref [J] (see the module docstring), sample s's
+    energy weighted by E_weights[s] in the objective (None: 1 each; ``ocp.slew_setup.energy_weights``)."""
 
     xscale: np.ndarray
     u_scale: float
     i_scale: float
     E_ref: float
+    E_weights: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -214,6 +217,7 @@ class Transcription:
         # the interval h = 1/K is a parameter, so that the stage code does not depend on K
         self.layout = ParameterLayout.of(
             [("T", 1), ("theta_T", 1), *[(f"p{s}", self.np) for s in range(self.S)], ("xscale", self.nx)]
+            + [("E_weights", self.S)]
             + [(name, 1) for name in ("u_scale", "i_scale", "E_ref", "w_vib", "w_smooth", "w_copper", "w_time",
                                       "w_kink", "tip_scale", "thd_scale", "h", "objective_scale")])
         self.n_par = self.layout.size
@@ -312,13 +316,14 @@ class Transcription:
             xK = xs * z[s * nx:(s + 1) * nx]
             measure = "vibration_energy" if s == 0 else "energy"
             E.append(m.output(xK, ca.SX(np.zeros(m.nu)), ps[s])[m.output_index(measure)] / par["E_ref"])
+        weighted = [par["E_weights"][s] * e for s, e in enumerate(E)]
         # a rigid arm has no flexible momentum: its rest angle is theta(T) already (the row would duplicate it)
         term_rows = [] if self.models[0].n_modes == 0 else [(self._rest_row(z, T_eff, theta_T, ps[0], xs, us), EQ)]
         if self.i_eta is not None:
-            term_rows += [(z[self.i_eta] - e, NONNEG) for e in E]
+            term_rows += [(z[self.i_eta] - e, NONNEG) for e in weighted]
             LK = par["w_vib"] * z[self.i_eta]
         else:
-            LK = par["w_vib"] * sum(E) / S
+            LK = par["w_vib"] * sum(weighted) / S
         # the last kink: to the zero input after T (linear: u_K = 0 is a bound; zoh: the jump from u_{K-1} to 0)
         du_after = 0.0 if o.hold == "linear" else -z[self.i_u]
         LK = LK + par["w_kink"] * (du_after - z[self.i_du]) ** 2 / h ** 3
@@ -444,6 +449,7 @@ class Transcription:
         return self.layout.pack(
             T=request.T, theta_T=request.theta_T, **{f"p{s}": np.asarray(p, float) for s, p in enumerate(ps)},
             xscale=scaling.xscale, u_scale=scaling.u_scale, i_scale=scaling.i_scale, E_ref=scaling.E_ref,
+            E_weights=np.ones(self.S) if scaling.E_weights is None else np.asarray(scaling.E_weights, float),
             **{f"w_{k}": w[k] for k in ("vib", "smooth", "copper", "time", "kink")},
             tip_scale=request.tip_scale, thd_scale=request.thd_scale, h=self.h, objective_scale=self.objective_scale)
 
