@@ -70,6 +70,7 @@ that serves every K, degree's points and sample count); ``ocp.collocation.solve`
 
 from __future__ import annotations
 
+import functools
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -307,8 +308,7 @@ class Transcription:
         rows = gap + coll + path
         self.stage_kinds = tuple(kind for _, kind, _ in rows)
         L_own = f_scale * (par["w_smooth"] * smooth + par["w_kink"] * kink)
-        self.stage = ca.Function("stage", [z, w, zn, P], [ca.vertcat(*[e for e, _, _ in rows]), L_own + L_points],
-                                 ["z", "w", "zn", "P"], ["g", "L"], {"cse": True})
+        self._stage_expressions = ([z, w, zn, P], [ca.vertcat(*[e for e, _, _ in rows]), L_own + L_points])
         self.blocks = self._blocks(z, w, zn, P, rows, rest, L_own, instances)
         # terminal: vibration energy of every sample
         E = []
@@ -337,6 +337,14 @@ class Transcription:
         self.nlp, self.derivatives = stagewise_nlp(self.blocks, self.terminal, K, compiled=o.compiled)
         self.equality = [kind == EQ for kind in self.stage_kinds * K + self.term_kinds]
         self.n_var = K * (nz + self.nw) + nz
+
+    @functools.cached_property
+    def stage(self) -> ca.Function:
+        """One stage as a single Function ``stage(z, w, zn, P) -> (g, L)``, the blocks composed: what the NLP's
+        rows and objective are, for checking its block-wise derivatives (``tests/test_stagewise.py``); built on
+        first use (the NLP itself is built from the blocks, and this Function of a 34-sample stage took 7 s)."""
+        inputs, outputs = self._stage_expressions
+        return ca.Function("stage", inputs, outputs, ["z", "w", "zn", "P"], ["g", "L"], {"cse": True})
 
     def _blocks(self, z, w, zn, P, rows, rest, L_own, instances) -> Stage:
         """The stage as blocks (``ocp.stagewise``): its own rows ``rest`` (linear rows, the input at the points) and
