@@ -59,13 +59,11 @@ Objective (dimensionless, documented weights)::
 
 times the objective scale (FIXED_TIME_OBJECTIVE_SCALE for a fixed time, 1 for free time).
 
-Collocation rows in implicit form (``Options.implicit``, the default): the accelerations are collocated as
-M0^-1 (M(q) a - f) (``Model.mechanics``; M0 the mass matrix at rest) instead of a - M(q)^-1 f: the same roots, and
-their second derivatives, which the Lagrangian's Hessian needs, cost half (no inverse of M(q) to differentiate).
-A stage is built from blocks (``ocp.stagewise``): one Function for a collocation point of a sample (its rows,
-path rows and copper loss), one for the path rows at a knot, and the stage's own linear rows and input
-penalties; the NLP's derivatives are taken block by block (optionally compiled, one library per model structure
-that serves every K, degree's points and sample count); ``ocp.collocation.solve`` solves it.
+A stage is built from blocks (``ocp.stagewise``): one Function for a collocation point of a sample (its
+collocation rows, in implicit form by default (``Options.implicit``), path rows and copper loss:
+``ocp.collocation_point``), one for the path rows at a knot, and the stage's own linear rows and input penalties;
+the NLP's derivatives are taken block by block (optionally compiled, one library per model structure that serves
+every K, degree and sample count); ``ocp.collocation.solve`` solves it.
 """
 
 from __future__ import annotations
@@ -82,6 +80,7 @@ from model.dynamics import PARAM_NAMES, Model, structure_key
 from model.errors import InputError
 
 from .collocation import collocation_tables
+from .collocation_point import point_functions
 from .stagewise import Block, Stage, stagewise_nlp
 
 FIXED_TIME_OBJECTIVE_SCALE = 1e3
@@ -182,12 +181,6 @@ class ParameterLayout:
         return P
 
 
-def _current_expr(model: Model, x, u, p):
-    if "current" not in model.output_names:
-        return None
-    return model.output(x, u, p)[model.output_index("current")]
-
-
 def _rows(rows) -> tuple[ca.SX, tuple[str, ...]]:
     """The column of the (expression, kind) ``rows`` and the kind of each of its scalar rows."""
     return ca.vertcat(*[e for e, _ in rows]), tuple(kind for e, kind in rows for _ in range(e.numel()))
@@ -274,7 +267,7 @@ class Transcription:
         for s, m in enumerate(self.models):
             key = structure_key(m.scene)
             if key not in functions:
-                functions[key] = self._point_functions(m)
+                functions[key] = point_functions(m, o.free_time, o.state_bounds, o.implicit)
             point, knot, kinds = functions[key]
             xk = z[s * nx:(s + 1) * nx]
             Xc = [w[1 + (s * d + j) * nx: 1 + (s * d + j + 1) * nx] for j in range(d)]
@@ -360,56 +353,6 @@ class Transcription:
                                 np.array([[place[block, i, r] for i in range(len(items))] for r in range(n_out)],
                                          int).reshape(n_out, len(items))))
         return Stage(z, w, zn, P, len(rows), tuple(blocks))
-
-    def _point_functions(self, m: Model) -> tuple[ca.Function, ca.Function, tuple[str, ...]]:
-        """(point, knot, kinds) of a sample model's structure: ``point(v, q) -> (rows, L)`` one collocation point's
-        rows (the collocation rows, then its path rows) and copper loss, v = [x~ (nx), l~ (nx): the derivative of
-        the scaled state polynomial there times h, u~, (T~ of a free time)], q = [the copper weight, h T,
-        xscale (nx), u_scale, i_scale, thd_scale, tip_scale, p (np)]; ``knot([x~, u~], q[2:]) -> (path rows, 0)``;
-        ``kinds`` the bound of each path row."""
-        o, nx = self.opts, self.nx
-        x, lhs, u = ca.SX.sym("x", nx), ca.SX.sym("l", nx), ca.SX.sym("u")
-        t_free = ca.SX.sym("T_rel") if o.free_time else ca.SX(1)
-        weight, hT = ca.SX.sym("copper_weight"), ca.SX.sym("hT")
-        xs, us, i_scale, thd_scale, tip_scale = (ca.SX.sym("xscale", nx), ca.SX.sym("u_scale"),
-                                                 ca.SX.sym("i_scale"), ca.SX.sym("thd_scale"), ca.SX.sym("tip_scale"))
-        p = ca.SX.sym("p", self.np)
-        q_knot = ca.vertcat(xs, us, i_scale, thd_scale, tip_scale, p)
-        cur = _current_expr(m, xs * x, us * u, p) if self.voltage else None
-        path, kinds = [], []
-        if cur is not None:
-            path.append(cur / i_scale)
-            kinds.append("imax")
-        if o.state_bounds:
-            path += [xs[m.index("theta_dot")] * x[m.index("theta_dot")] / thd_scale,
-                     m.output(xs * x, us * u, p)[m.output_index("tip_deflection")] / tip_scale]
-            kinds += ["thd_max", "tip_max"]
-        knot = ca.Function("knot", [ca.vertcat(x, u), q_knot], [ca.vertcat(*path), ca.SX(0)])
-        coll = self._collocation_row(m, lhs, xs, x, us * u, p, hT * t_free)
-        copper = weight * (cur / i_scale) ** 2 if cur is not None else ca.SX(0)
-        v = ca.vertcat(x, lhs, u, t_free) if o.free_time else ca.vertcat(x, lhs, u)
-        point = ca.Function("point", [v, ca.vertcat(weight, hT, q_knot)], [ca.vertcat(coll, *path), copper])
-        return point, knot, tuple(kinds)
-
-    def _collocation_row(self, m: Model, lhs, xs, x, u, p, hT):
-        """The collocation rows at one point: lhs (nx,) the scaled state polynomial's derivative there times the
-        interval (d x~/d tau h), x (nx,) the scaled state, u the physical input, hT = h T [s].
-
-        Explicit: lhs - hT ode(x) / xs. Implicit (``Options.implicit`` and ``Model.mechanics``): the acceleration
-        rows are M0^-1 (M(q) a - hT f) / xs with a = xs lhs (the physical rate times hT) and M0 the mass matrix at
-        rest: equal to M0^-1 M(q) times the explicit rows (the same roots), about them where q is small, and
-        polynomial where the model is, without the ode's M(q)^-1: its second derivatives (the Lagrangian's
-        Hessian of a robust slew) cost a fraction of the explicit rows'."""
-        xdot = m.ode(xs * x, u, p)
-        rows = lhs - hT * xdot / xs
-        if not (self.opts.implicit and m.mechanics is not None):
-            return rows
-        acc = [m.index("theta_dot")] + [m.index(f"q{k + 1}_dot") for k in range(m.n_modes)]
-        M, f = m.mechanics(xs * x, u, p)
-        M0 = m.linearization(p)[0]
-        r = ca.mtimes(M, xs[acc] * lhs[acc]) - hT * f
-        mech = ca.solve(M0, r) / xs[acc]
-        return ca.vertcat(*[mech[acc.index(i)] if i in acc else rows[i] for i in range(m.nx)])
 
     def _rest_row(self, z, T_eff, theta_T, p, xs, us):
         """Where the hub comes to rest, minus theta_T, scaled (a terminal equality row of a flexible arm). The hub
