@@ -329,7 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      "FIELD=LO:HI (nominal x LO .. x HI), comma-separated, e.g. EI=0.64:1.44,"
                                      "payload.mass=0.1 (absolute SI values where the nominal is 0; see ocp/robust.py)")
     sl.add_argument("--K", type=INTERVALS, help="collocation intervals, 20 .. 4000 (default: the first two modes "
-                                                "resolved; refined if verification asks)")
+                                                "resolved, the first for a robust slew; refined if verification "
+                                                "asks)")
     sl.add_argument("--quiet", action="store_true", help="do not print the stages on stderr as they go")
     sl.add_argument("--minimum-time", action="store_true",
                     help="the shortest slew within the limits with no residual vibration (free T; with --robust "
