@@ -40,7 +40,8 @@ from model.simulate import DriveSignal, simulate
 from ocp.baselines import shaper_tuning
 from ocp.collocation import (DEGREES, MAX_K, CollocationSolution, NLPInfeasible, default_intervals, default_mesh,
                              solve)
-from ocp.inverse import resolve_limits, round_up, shortest_feasible_time
+from ocp.inverse import peak_values, resolve_limits, round_up, shortest_feasible_time
+from ocp.profiles import make_profile
 from ocp.shaping import make_shaper
 from ocp.slew_result import SlewResult, verify_slew
 from ocp.verify import LIMIT_RTOL
@@ -145,7 +146,7 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     K, degree, note = _mesh(scene, T, K, degree, scheme, bool(band), max_K)
     opt_scene, choice = optimisation_scene(scene, T, K, electrical)
     request = SlewRequest(T, theta_T, vmax, imax, theta_dot_max, tip_max)
-    if raise_infeasible:
+    if raise_infeasible and not _cycloid_within_limits(scene, theta_T, T, vmax, imax):
         log.info("optimal slew: the rigid-body minimum time under the limits (is the request feasible?)")
         rigid_min = rigid_minimum_time(scene, theta_T, vmax, imax)
         if rigid_min is not None and T < rigid_min * (1 - 1e-6):
@@ -171,6 +172,16 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
                                           mesh_resolved=prev.mesh_resolved), [])
 
     return _within_current_limit(result(done, []), resolve)
+
+
+def _cycloid_within_limits(scene: Scene, theta_T: float, T: float, vmax, imax) -> bool:
+    """Whether the rigid cycloidal design of theta_T [rad] in T [s] keeps its input within vmax and its current
+    within imax: then the rigid arm has an input within the limits, T is at least the rigid-body minimum time, and
+    that minimum (a 1.2 s collocation of the default scene) need not be computed to know the request feasible."""
+    peaks = peak_values(scene, make_profile("cycloidal", theta_T, T))
+    peak_input = peaks["voltage" if scene.drive.kind == "voltage" else "torque"]
+    return ((vmax is None or peak_input <= vmax)
+            and (imax is None or peaks.get("current") is None or peaks["current"] <= imax))
 
 
 def _within_current_limit(res: SlewResult, resolve) -> SlewResult:
