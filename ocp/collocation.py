@@ -118,7 +118,7 @@ every iteration and crept (em-Ke0.2, 3 modes, 45 deg in 4 s: not converged in 24
 pivoting for stability solves every case of scripts/bench_solvers_presets.py in 3-17 iterations.
 mumps_permuting_scaling 0 (no maximum-weight matching in MUMPS's analysis): the matching took 5.5 of the 7 s
 Ipopt spent before its first iteration on an 11-sample robust slew, and on every preset's slew the iterations
-and the optimum are the same without it (scripts/bench_mumps_scaling.py)."""
+and the optimum are the same without it (the robust one: 31 -> 30 iterations; scripts/bench_mumps_scaling.py)."""
 
 
 FATROP_OPTIONS = {"print_level": 0, "tol": 1e-8, "max_iter": 500}
