@@ -9,7 +9,8 @@ scene):
 
 * wide: em-Ke0.2, pi/4 in 2.2 s at 24 V / 10 A, robust over EI x 0.64..1.44 (the first frequency +-20 %);
   target: <= 5 % of the yardstick at every checked point, on both scenes, within the limits. wide-K180: the
-  same on K = 180 intervals (``MESH``).
+  same on K = 180 intervals (``MESH``). wider-3s: pi/4 in 3 s over EI x 0.5..2 (the first frequency x
+  0.71..1.41, a width of 0.70 in the shapers' terms, two-hump EI's is 0.725), its own yardstick.
 * three: the same slew robust over EI +-20 %, payload.mass 0..0.1 kg, root.K_e +-30 %; target: <= 5 % of the
   yardstick on the 200-point random check (and the axes), wall <= 2 min.
 * mintime: robust minimum time, em-Ke0.2, pi/4, 24 V / 10 A, EI +-10 %; targets: T shorter than the rigid
@@ -40,6 +41,7 @@ from ocp.verify import verify
 CASES = {
     "wide": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"arm.EI": "0.64:1.44"}),
     "wide-K180": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"arm.EI": "0.64:1.44"}),
+    "wider-3s": ("em-Ke0.2", math.pi / 4, 3.0, 24.0, 10.0, {"arm.EI": "0.5:2.0"}),
     "three": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0,
               {"arm.EI": 0.2, "payload.mass": 0.1, "root.K_e": 0.3}),
     "mintime": ("em-Ke0.2", math.pi / 4, None, 24.0, 10.0, {"arm.EI": 0.1}),
