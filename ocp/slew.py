@@ -25,10 +25,10 @@ worst residual energy, then a dense check of the band), and minimum-time slews (
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,9 +44,9 @@ from ocp.inverse import peak_values, resolve_limits, round_up, shortest_feasible
 from ocp.profiles import make_profile
 from ocp.shaping import make_shaper
 from ocp.slew_result import SlewResult, verify_slew
-from ocp.verify import LIMIT_RTOL
 from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
 from ocp.transcription import Options, SlewRequest, transcribe
+from ocp.verify import LIMIT_RTOL, exceeds
 
 log = logging.getLogger(__name__)
 """Progress of the long steps (INFO): ``flexarm slew`` shows it on stderr with the elapsed time."""
@@ -192,7 +192,7 @@ def _within_current_limit(res: SlewResult, resolve) -> SlewResult:
     nlp_imax, notes = res.imax, []
     for _ in range(CURRENT_RETRIES if res.imax is not None and res.verification else 0):
         peak = max((v.peak_current for v in res.verification.values() if v.peak_current is not None), default=None)
-        if peak is None or peak <= res.imax * (1 + LIMIT_RTOL):
+        if not exceeds(peak, res.imax):
             break
         nlp_imax *= res.imax / peak * (1 - LIMIT_RTOL / 2)
         log.info(f"re-simulated peak current {peak:.4g} A > imax {res.imax:g} A: solving again with the NLP's "

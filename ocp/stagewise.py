@@ -268,12 +268,13 @@ def stagewise_nlp(stage: Stage, terminal: ca.Function, K: int, compiled: bool | 
     # cost a Jacobian (a robust 11-sample slew: 14.7 of Ipopt's 76 s)
     grads = [pc.fns[2].map(pc.N)(v, pc.Q) for pc, v in zip(pieces, V)]
     f1 = sum(ca.sum2(L) for L, _ in grads)
-    grad_f = sum(ca.mtimes(_dm(pc.A.T), ca.vec(GL)) for pc, (_, GL) in zip(pieces, grads))
+    A_T = [_dm(pc.A.T) for pc in pieces]      # the chain rule of a gradient: A' times the instances' gradients
+    grad_f = sum(ca.mtimes(At, ca.vec(GL)) for At, (_, GL) in zip(A_T, grads))
 
     lam_rows = [ca.reshape(lam_g[pc.grow.ravel(order="F").tolist()], pc.grow.shape[0], pc.N) for pc in pieces]
     lags = [pc.fns[3].map(pc.N)(v, pc.Q, lam, ca.repmat(lam_f, 1, pc.N))
             for pc, v, lam in zip(pieces, V, lam_rows)]
-    grad_x = sum(ca.mtimes(_dm(pc.A.T), ca.vec(Gv)) for pc, (_, _, Gv, _, _) in zip(pieces, lags))
+    grad_x = sum(ca.mtimes(At, ca.vec(Gv)) for At, (_, _, Gv, _, _) in zip(A_T, lags))
     grad_p = 0
     for pc, (_, _, _, Gq, _) in zip(pieces, lags):          # params repeat over the stages: sum, then chain to P
         n = pc.q_of_P.size2()

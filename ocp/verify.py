@@ -121,6 +121,12 @@ def angle_tolerance(theta_T: float, rtol: float, atol: float) -> float:
     return max(ANGLE_RTOL * abs(theta_T), 10.0 * (rtol * abs(theta_T) + atol))
 
 
+def exceeds(value: float | None, limit: float | None) -> bool:
+    """Whether a re-simulated peak ``value`` breaks its ``limit`` by more than LIMIT_RTOL (the one test of every
+    limit verdict; False without a limit or a value)."""
+    return limit is not None and value is not None and not value <= limit * (1 + LIMIT_RTOL)
+
+
 @dataclass(frozen=True)
 class LimitVerdict:
     """The drive limits of a verified design, judged on the re-simulated signals over the whole run.
@@ -205,7 +211,7 @@ class Verification:
         peak = self.peak_torque if torque else self.peak_voltage
         unit, violations = ("N m" if torque else "V"), []
         for name, value, limit, u in (("vmax", peak, vmax, unit), ("imax", self.peak_current, imax, "A")):
-            if limit is not None and value is not None and not value <= limit * (1 + LIMIT_RTOL):
+            if exceeds(value, limit):
                 violations.append(f"{value:.4g} {u} > {name} {limit:g} {u}")
         return LimitVerdict(not violations, peak, self.peak_current, vmax, imax, LIMIT_RTOL, tuple(violations))
 

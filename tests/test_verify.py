@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from model.analysis import coupled_frequencies, drive_modes
+from model.compiled import compiler
 from model.dynamics import build_model
 from model.scene import load_scene
 from model.simulate import Trajectory
@@ -138,7 +139,7 @@ def test_a_trajectory_that_stops_before_T_has_no_residual_window():
         residual_metrics(traj, 2.0, 0.5)
 
 
-@pytest.mark.skipif(__import__("model.compiled", fromlist=["compiler"]).compiler() is None, reason="no C compiler")
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def test_compile_band_ahead_compiles_what_verify_band_then_loads(tmp_path, monkeypatch):
     """``ocp.bands.compile_band_ahead`` leaves in the cache what ``verify_band``'s compiled batches load (11 points:
     compiled, ``compile_mode``), so the band check after it compiles nothing (a build would raise)."""
