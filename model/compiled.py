@@ -59,9 +59,16 @@ def compiled_alone(fn: ca.Function, flags: tuple[str, ...] = ("-O1",)) -> ca.Fun
     """``fn`` alone as compiled machine code, its derivatives by finite differences (CasADi's ``enable_fd``):
     compiling is ~20x cheaper than with the Jacobian (6-mode NLX ode: 5.6 s against 105 s), and an integrator's
     Newton iteration needs no exact Jacobian. Cached as ``compiled``."""
-    library = library_path((fn,), tuple(flags))
+    library = _alone_library(fn, tuple(flags), str(cache_dir()))
     _ensure((fn,), tuple(flags), library)
     return _load_fd(fn.name(), str(library))
+
+
+@functools.lru_cache(maxsize=128)
+def _alone_library(fn: ca.Function, flags: tuple[str, ...], folder: str) -> Path:
+    """``library_path((fn,), flags)``, once a Function: hashing serializes it (a 6-mode check's ode and output,
+    ~30 ms at every ``simulate`` call of ``flexarm slew``)."""
+    return library_path((fn,), flags)
 
 
 @functools.lru_cache(maxsize=128)
