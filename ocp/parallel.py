@@ -91,10 +91,16 @@ class Forked:
         os.close(write_fd)
         self._pid, self._fd = pid, read_fd
 
-    def cancel(self) -> None:
-        """Stop the child and reap it (the result is no longer wanted: ``result()`` raises RuntimeError)."""
+    def cancel(self, group: bool = False) -> None:
+        """Stop the child and reap it (the result is no longer wanted: ``result()`` raises RuntimeError);
+        ``group``: with the processes of the group it leads, if it made one (``os.setpgid(0, 0)``)."""
         self._fn = None
         if self._pid is not None:
+            if group:
+                try:
+                    os.killpg(self._pid, signal.SIGKILL)
+                except OSError:                     # no group yet: the child has started nothing
+                    pass
             os.kill(self._pid, signal.SIGKILL)      # a child that has exited is a zombie until reaped: no error
             os.close(self._fd)
             os.waitpid(self._pid, 0)
@@ -154,20 +160,65 @@ def fork_map(fn, items, workers: int | None = None) -> list:
     if workers <= 1 or not can_fork():
         return [fn(item) for item in items]
     tickets = _tickets(len(items))
-
-    def work():
-        done = []
-        while ticket := os.read(tickets, _TICKET.size):
-            k, = _TICKET.unpack(ticket)
-            done.append((k, fn(items[k])))
-        return done
-
     try:
-        running = [Forked(work) for _ in range(workers)]
+        running = [Forked(lambda: _take(tickets, fn, items)) for _ in range(workers)]
     finally:
         os.close(tickets)
-    results, error = [None] * len(items), None
-    for child in running:                      # every child is waited for, also after one failed
+    return _gathered(len(items), [], running)
+
+
+class ForkedMap:
+    """``[fn(item) for item in items]`` begun in one forked child at construction, which the parent joins in
+    ``result()``: it takes the items the child has not taken yet (tickets from one pipe, as ``fork_map``'s), then
+    waits for the child's. A parent busy with other work meanwhile (``flexarm slew`` solving its optimal slew)
+    leaves it all to the child, one done early shares it. Where ``can_fork`` says no, ``result()`` maps serially.
+    A failure is raised by ``result()`` after the child is reaped; ``cancel()`` stops the child."""
+
+    def __init__(self, fn, items):
+        self._fn, self._items, self._child, self._tickets = fn, list(items), None, None
+        if can_fork() and self._items:
+            self._tickets = _tickets(len(self._items))
+            self._child = Forked(lambda: _take(self._tickets, fn, self._items))
+
+    def result(self) -> list:
+        if self._child is None:
+            return [self._fn(item) for item in self._items]
+        child, self._child = self._child, None
+        mine, error = [], None
+        try:
+            mine = _take(self._tickets, self._fn, self._items)
+        except Exception as exc:  # noqa: BLE001 (raised below, once the child is reaped)
+            error = exc
+        finally:
+            os.close(self._tickets)
+        results = _gathered(len(self._items), mine, [child])
+        if error is not None:
+            raise error
+        return results
+
+    def cancel(self) -> None:
+        if self._child is not None:
+            self._child.cancel()
+            os.close(self._tickets)
+            self._child = None
+
+
+def _take(tickets: int, fn, items: list) -> list[tuple[int, object]]:
+    """[(k, fn(items[k]))] for every ticket k this process takes from ``tickets`` until none is left."""
+    done = []
+    while ticket := os.read(tickets, _TICKET.size):
+        k, = _TICKET.unpack(ticket)
+        done.append((k, fn(items[k])))
+    return done
+
+
+def _gathered(n: int, done: list, running: list) -> list:
+    """The n results in order from ``done`` [(k, value)] and from every child of ``running`` (``_take``'s lists),
+    each child waited for, also after one failed; the first failure is raised."""
+    results, error = [None] * n, None
+    for k, value in done:
+        results[k] = value
+    for child in running:
         try:
             for k, value in child.result():
                 results[k] = value
