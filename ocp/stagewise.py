@@ -20,13 +20,16 @@ every instance's L and L_K.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
 from model.compiled import compiled_functions, compiler, library_path
+from ocp.parallel import Forked, can_fork
 
 COMPILE_MIN_INSTANCES = 2500
 """``compiled="auto"`` compiles a block whose Function an NLP evaluates at least this many times an iteration
@@ -35,6 +38,57 @@ compiles in 10-16 s and then evaluates its Hessian ~14x faster than the virtual 
 after ~76 thousand point Hessians (``scripts/bench_blocks.py``; sooner with the Jacobians it speeds up too): about
 one solve of 20-30 iterations, a robust slew's, at this many points (an 11-sample robust slew, K = 90, degree 3, has 2,970). The library then
 serves every later NLP of the structure."""
+
+
+COMPILE_AHEAD_MIN_INSTANCES = 1000
+"""While a ``CompileAhead`` is open, ``compiled="auto"`` compiles for later a block it evaluates in the virtual
+machine (library not cached, fewer than COMPILE_MIN_INSTANCES instances) from this many instances on. The default
+scene's slew (K = 400, degree 5: 2,000 point instances) solves in 5.4 s in the virtual machine and in 1.6 s with
+its point block compiled (13 s to compile at -O1, once): ~2 ms an instance a solve."""
+
+
+class CompileAhead:
+    """From construction to ``wait()`` or ``cancel()``: every block that ``compiled="auto"`` leaves to the virtual
+    machine with at least COMPILE_AHEAD_MIN_INSTANCES instances is compiled into the cache (``model.compiled``) in
+    a forked process at the lowest CPU priority (it takes what the job leaves idle), each library once, so that
+    the next NLP of its structure, a later run of ``flexarm slew``, finds it. The NLP being built goes on in the
+    virtual machine. One open at a time; nothing is forked where ``ocp.parallel.can_fork`` says no."""
+
+    def __init__(self):
+        global _ahead
+        self._jobs: dict[Path, Forked] = {}
+        _ahead = self
+
+    def add(self, fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) -> None:
+        if library not in self._jobs and can_fork():
+            self._jobs[library] = Forked(lambda: _compile_niced(fns, flags))
+
+    def wait(self) -> None:
+        """Wait for every compile started (raises a compile's error)."""
+        self._close()
+        for job in self._jobs.values():
+            job.result()
+
+    def cancel(self) -> None:
+        """Stop every compile, its compiler included (a library is built under a temporary name: none is left
+        half-written)."""
+        self._close()
+        for job in self._jobs.values():
+            job.cancel(group=True)
+
+    def _close(self) -> None:
+        global _ahead
+        if _ahead is self:
+            _ahead = None
+
+
+_ahead: CompileAhead | None = None
+
+
+def _compile_niced(fns: tuple[ca.Function, ...], flags: tuple[str, ...]) -> None:
+    os.setpgid(0, 0)            # a group of its own, which ``cancel`` stops with the compiler
+    os.nice(19)                 # the compiler inherits it
+    compiled_functions(fns, flags)
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,9 +223,16 @@ class _Placement:
 
 
 def _compile_wanted(fns: tuple[ca.Function, ...], instances: int, compiled: bool | str, flags) -> bool:
-    if compiled == "auto":
-        return compiler() is not None and (library_path(fns, flags).exists() or instances >= COMPILE_MIN_INSTANCES)
-    return bool(compiled)
+    if compiled != "auto":
+        return bool(compiled)
+    if compiler() is None:
+        return False
+    library = library_path(fns, flags)
+    if library.exists() or instances >= COMPILE_MIN_INSTANCES:
+        return True
+    if _ahead is not None and instances >= COMPILE_AHEAD_MIN_INSTANCES:
+        _ahead.add(fns, flags, library)
+    return False
 
 
 def _piece(fn: ca.Function, inputs: ca.SX, variables: ca.SX, params: ca.SX, P: ca.SX, Pm: ca.MX, grow: np.ndarray,

@@ -123,3 +123,28 @@ def test_implicit_and_explicit_collocation_reach_the_same_optimum():
     assert abs(a.objective - b.objective) <= 1e-9 * abs(a.objective)
     u_a, u_b = a.signal.values.ravel(), b.signal.values.ravel()
     assert np.abs(u_a - u_b).max() <= 1e-7 * np.abs(u_a).max()
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_compile_ahead_compiles_for_the_next_nlp_what_auto_leaves_to_the_virtual_machine(tmp_path, monkeypatch):
+    """compiled="auto" leaves a block of fewer than COMPILE_MIN_INSTANCES instances to the virtual machine; with a
+    CompileAhead open it compiles one of at least COMPILE_AHEAD_MIN_INSTANCES (here lowered to the 8 point instances
+    of K = 4, degree 2) into the cache, which the next NLP of the structure then loads; the terminal and the
+    smaller blocks are not compiled."""
+    from ocp import stagewise
+    monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path))
+    monkeypatch.setattr(stagewise, "COMPILE_AHEAD_MIN_INSTANCES", 8)
+    model = build_model(load_scene("em-Ke0.2").with_model(modes=1))
+    opts = Options(K=4, degree=2, scheme="legendre", compiled="auto")
+    Transcription((model,), opts)
+    assert not list(tmp_path.glob("*.so"))                       # nothing compiled without a CompileAhead
+    ahead = stagewise.CompileAhead()
+    Transcription((model,), opts)
+    ahead.wait()
+    libraries = [p.name.partition("_val_")[0] for p in tmp_path.glob("*.so")]
+    assert libraries == ["point"]
+    later = stagewise.CompileAhead()
+    Transcription((model,), opts)
+    later.wait()                                                 # cached: nothing more to compile
+    assert [p.name.partition("_val_")[0] for p in tmp_path.glob("*.so")] == ["point"]
+    assert stagewise._ahead is None
