@@ -183,14 +183,28 @@ def insensitivity(scene: Scene, signals: dict, T: float, theta_T: float, yardsti
     """The residual of each signal of ``signals`` ({design: DriveSignal}) over ``band`` = (field, lo, hi)
     absolute (default: arm.EI over INSENSITIVITY_BAND of the nominal) at ``points`` evenly spaced values, on
     ``scene`` (``verify_band``); ``yardstick`` [m] scales the INSENSITIVITY_LEVEL line."""
-    if band is None:
-        band = ("arm.EI", INSENSITIVITY_BAND[0] * scene.arm.EI, INSENSITIVITY_BAND[1] * scene.arm.EI)
-    field, lo, hi = band
+    residual = fork_map(lambda sig: insensitivity_residual(scene, sig, T, theta_T, band, points), signals.values())
+    return insensitivity_curve(scene, dict(zip(signals, residual)), yardstick, band, points)
+
+
+def insensitivity_residual(scene: Scene, signal: DriveSignal, T: float, theta_T: float,
+                           band: tuple[str, float, float] | None = None, points: int = 41) -> np.ndarray:
+    """One signal's residual amplitude [m] (points,) on ``insensitivity``'s curve (``verify_band``)."""
+    field, lo, hi = _band(scene, band)
+    return verify_band(scene, signal, T, theta_T, {field: (lo, hi)}, points).residual
+
+
+def insensitivity_curve(scene: Scene, residual: dict, yardstick: float,
+                        band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
+    """``insensitivity``'s curves from the residuals {design: (points,) [m]} of ``insensitivity_residual``."""
+    field, lo, hi = _band(scene, band)
     table, _, key = field.partition(".")
     nominal = float(getattr(getattr(scene, table), key))
-    checks = dict(zip(signals, fork_map(lambda sig: verify_band(scene, sig, T, theta_T, {field: (lo, hi)}, points),
-                                        signals.values())))
-    values = next(iter(checks.values())).values[:, 0]
+    values = band_points(scene, {field: (lo, hi)}, points)[:, 0]
     factors = values / nominal if nominal else values
-    return Insensitivity(field, values, factors, {k: c.residual for k, c in checks.items()}, yardstick,
-                         INSENSITIVITY_LEVEL * yardstick, (lo, hi))
+    return Insensitivity(field, values, factors, residual, yardstick, INSENSITIVITY_LEVEL * yardstick, (lo, hi))
+
+
+def _band(scene: Scene, band: tuple[str, float, float] | None) -> tuple[str, float, float]:
+    """``band``, or the default: arm.EI over INSENSITIVITY_BAND of the nominal."""
+    return band or ("arm.EI", INSENSITIVITY_BAND[0] * scene.arm.EI, INSENSITIVITY_BAND[1] * scene.arm.EI)

@@ -30,8 +30,8 @@ from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POIN
                              LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
 from ocp.bands import compile_band_ahead
 from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
-from ocp.comparison import (INSENSITIVITY_POINTS, check_baselines, compare_slews, input_column,
-                             insensitivity_band, write_design)
+from ocp.comparison import (INSENSITIVITY_POINTS, BegunBaselines, compare_slews, input_column, insensitivity_band,
+                             write_design)
 from ocp.identify_cli import add_identify_parser
 from ocp.inverse import enforce_limits, resolve_limits, rigid_design
 from ocp.parallel import Forked
@@ -39,6 +39,7 @@ from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures, write_summary
 from ocp.slew import optimal_slew, verified_minimum_time
 from ocp.slew_setup import robust_band
+from ocp.stagewise import CompileAhead
 from ocp.study import load_study
 from ocp.study_results import read_results
 from ocp.study_run import run_study
@@ -192,17 +193,20 @@ def _cmd_slew(args) -> int:
     vmax, imax = resolve_limits(scene, args.vmax, args.imax)
     compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
     scene, _ = _resolved(scene, theta_T, DEFAULT_TIME if args.minimum_time else args.time)
-    checked = compiling = None
+    checked = compiling = ahead = None
     written = ()
+    # once here, before any fork: every forked check inherits the models (the high-fidelity one 0.6 s a process)
+    build_model(scene)
+    hifi = build_model(high_fidelity(scene))
     try:
         if not args.minimum_time:
-            # the baselines do not depend on the optimal design: checked on the other core while it is solved (the
-            # rigid design's high-fidelity check is the slew's own)
-            checked = Forked(lambda: check_baselines(scene, theta_T, args.time, vmax, imax,
-                                                     args.insensitivity_points,
-                                                     insensitivity_band(robust_band(scene, args.robust)),
-                                                     rigid_high_fidelity=False))
-        hifi = build_model(high_fidelity(scene))    # once here: the slew's forked checks inherit it (0.6 s each)
+            # the baselines do not depend on the optimal design: checked and written on the other core while it is
+            # solved, this process joining in when its own design is done (the rigid design's high-fidelity check
+            # is the slew's own)
+            checked = BegunBaselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
+                                     insensitivity_band(robust_band(scene, args.robust)), rigid_high_fidelity=False,
+                                     out=Path(args.out))
+            ahead = CompileAhead()          # the solve's blocks compiled for the next run, at the lowest priority
         # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
         compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
                                     and compile_band_ahead(scene, args.insensitivity_points)))
@@ -221,12 +225,14 @@ def _cmd_slew(args) -> int:
             written = ("optimal",)
         comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
         compiling.result()
+        out = comparison.write(args.out, skip=written)
+        if ahead is not None:
+            ahead.wait()
     except BaseException:
-        for job in (checked, compiling):
+        for job in (checked, compiling, ahead):
             if job is not None:
                 job.cancel()
         raise
-    out = comparison.write(args.out, skip=written)
     print(comparison.table())
     if not comparison.optimal_beats_rigid:
         print("  WARNING: re-simulated, the optimal input leaves MORE residual vibration than the rigid design "

@@ -23,9 +23,9 @@ import numpy as np
 from model.dynamics import build_model
 from model.scene import Scene
 from model.simulate import DriveSignal
-from ocp.bands import Insensitivity, compile_mode, insensitivity
+from ocp.bands import Insensitivity, compile_mode, insensitivity, insensitivity_curve, insensitivity_residual
 from ocp.baselines import BASELINES, baselines
-from ocp.parallel import Forked, fork_map
+from ocp.parallel import ForkedMap, fork_map
 from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
 from ocp.slew_result import SlewResult
 from ocp.verify import Verification, high_fidelity, verify
@@ -80,7 +80,8 @@ class Design:
 
 @dataclass(eq=False)
 class Comparison:
-    """The designs of one slew request (ordered as ``DESIGNS``), the optimal ``SlewResult`` and the scenes."""
+    """The designs of one slew request (ordered as ``DESIGNS``), the optimal ``SlewResult`` and the scenes;
+    ``written``: the designs whose files are in the folder ``written_to`` already (``check_baselines``'s ``out``)."""
 
     scene: Scene
     hifi: Scene
@@ -91,6 +92,8 @@ class Comparison:
     designs: dict
     result: SlewResult
     insensitivity: Insensitivity | None = None
+    written_to: Path | None = None
+    written: tuple[str, ...] = ()
 
     @property
     def input_column(self) -> str:
@@ -126,10 +129,13 @@ class Comparison:
         return out
 
     def write(self, out: str | Path, figures: bool = True, skip: tuple[str, ...] = ()) -> Path:
-        """Every design's files (``write_design``; ``skip``: designs written there already), the figures
-        ``comparison.png`` and ``insensitivity.png``, and ``summary.json``; the files two at a time (fork_map)."""
+        """Every design's files (``write_design``; ``skip``: designs written there already, as are ``written``
+        when ``out`` is ``written_to``), the figures ``comparison.png`` and ``insensitivity.png``, and
+        ``summary.json``; the files two at a time (fork_map)."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
+        if self.written_to is not None and out.resolve() == Path(self.written_to).resolve():
+            skip = (*skip, *self.written)
         jobs = [functools.partial(write_design, out, name, d.signal,
                                   {"model": d.same, "high-fidelity": d.high_fidelity}, self.T, self.theta_T,
                                   self.input_column, figures)
@@ -180,11 +186,14 @@ class Comparison:
 
 @dataclass(frozen=True, eq=False)
 class BaselineChecks:
-    """The baselines of a request verified (``check_baselines``): {name: Design} in BASELINES order, and their
-    insensitivity curve (None without one)."""
+    """The baselines of a request verified (``check_baselines``): {name: Design} in BASELINES order, their
+    insensitivity curve (None without one), and the folder their files were written to with the names of those
+    written there (``check_baselines``'s ``out``; None and ())."""
 
     designs: dict
     curve: Insensitivity | None
+    out: Path | None = None
+    written: tuple[str, ...] = ()
 
 
 def insensitivity_band(robust: dict | None) -> tuple[str, float, float] | None:
@@ -195,43 +204,89 @@ def insensitivity_band(robust: dict | None) -> tuple[str, float, float] | None:
 
 def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
                     insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
-                    slew: SlewResult | None = None, rigid_high_fidelity: bool = True) -> BaselineChecks:
+                    slew: SlewResult | None = None, rigid_high_fidelity: bool = True,
+                    out: Path | None = None) -> BaselineChecks:
     """Verify the baselines of the request (``ocp.baselines.baselines``) on the scene and on its high-fidelity
     version, two designs at a time (``ocp.parallel.fork_map``), and with ``insensitivity_points`` > 0 their
     residual at that many values of ``band`` (``insensitivity_band``; ``ocp.bands.insensitivity``). ``slew``: a
     verified optimal slew of the same request, whose verification of the rigid design (its yardstick) is reused.
     ``rigid_high_fidelity`` False leaves the rigid design's high-fidelity verification to ``compare_slews`` (its
     ``high_fidelity`` None, its verdict the scene's alone), which takes the optimal slew's own of the same signal
-    (``flexarm slew`` checks the baselines while the slew, which verifies the rigid design too, is solved)."""
-    hifi = high_fidelity(scene)
-    shaped = baselines(scene, theta_T, T, vmax, imax)
-    compiled = compile_mode(build_model(scene), (len(shaped) + 1) * (1 + insensitivity_points))
+    (``flexarm slew`` checks the baselines while the slew, which verifies the rigid design too, is solved).
+    ``out``: each design's files (``write_design``) are written there as soon as it is verified on both scenes."""
+    work = _BaselineWork(scene, theta_T, T, vmax, imax, insensitivity_points, band, slew, rigid_high_fidelity, out)
+    return work.checks(fork_map(work.job, work.items))
 
-    def verified(b):
+
+class BegunBaselines:
+    """``check_baselines`` (the same arguments but ``slew``) begun at construction in a forked child, one design a
+    job (its verifications, its insensitivity residual, its files): ``result()`` joins in, the caller's process
+    taking the jobs the child has not begun (``ocp.parallel.ForkedMap``), and returns the BaselineChecks;
+    ``cancel()`` stops the child. ``flexarm slew`` begins them before it solves the optimal slew and joins in
+    when its own design is verified and written, so that the two cores finish together."""
+
+    def __init__(self, scene: Scene, theta_T: float, T: float, vmax, imax,
+                 insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
+                 rigid_high_fidelity: bool = True, out: Path | None = None):
+        self._work = _BaselineWork(scene, theta_T, T, vmax, imax, insensitivity_points, band, None,
+                                   rigid_high_fidelity, out)
+        self._map = ForkedMap(self._work.job, self._work.items)
+
+    def result(self) -> BaselineChecks:
+        return self._work.checks(self._map.result())
+
+    def cancel(self) -> None:
+        self._map.cancel()
+
+
+class _BaselineWork:
+    """The jobs of ``check_baselines``: ``job(baseline)`` -> (Design, insensitivity residual or None, written),
+    one for each of ``items``; ``checks`` makes the BaselineChecks of their results."""
+
+    def __init__(self, scene, theta_T, T, vmax, imax, insensitivity_points, band, slew, rigid_high_fidelity, out):
+        self.scene, self.theta_T, self.T, self.vmax, self.imax = scene, theta_T, T, vmax, imax
+        self.slew, self.rigid_high_fidelity, self.out, self.band = slew, rigid_high_fidelity, out, band
+        self.points = insensitivity_points if insensitivity_points and not scene.model.rigid else 0
+        self.hifi = high_fidelity(scene)
+        self.shaped = baselines(scene, theta_T, T, vmax, imax)
+        self.compiled = compile_mode(build_model(scene), (len(self.shaped) + 1) * (1 + insensitivity_points))
+        # the rigid design's job is the shortest without its high-fidelity check: last, so that the processes
+        # sharing the jobs finish together
+        self.items = sorted(self.shaped.values(), key=lambda b: b.name == "rigid" and not rigid_high_fidelity)
+        log.info(f"verifying the {', '.join(self.shaped)} designs on the scene and on the high-fidelity scene"
+                 + (f", each at {self.points} values of the uncertain field" if self.points else ""))
+
+    def job(self, b) -> tuple:
+        scene, T, theta_T, slew = self.scene, self.T, self.theta_T, self.slew
         reuse = b.name == "rigid" and slew is not None and _same_signal(slew.rigid_signal, b.signal)
         known = slew.rigid_verification if reuse else {}
-        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=compiled)}
-        if b.name != "rigid" or rigid_high_fidelity or reuse:
-            runs["high_fidelity"] = known.get("high_fidelity") or verify(hifi, b.signal, T, theta_T)
-        return runs
+        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=self.compiled)}
+        if b.name != "rigid" or self.rigid_high_fidelity or reuse:
+            runs["high_fidelity"] = known.get("high_fidelity") or verify(self.hifi, b.signal, T, theta_T)
+        design = _design(b.name, b.signal, runs, self.vmax, self.imax, b.tuning)
+        written = self.out is not None and design.high_fidelity is not None
+        if written:
+            write_design(self.out, b.name, b.signal, {"model": design.same, "high-fidelity": design.high_fidelity},
+                         T, theta_T, input_column(scene))
+        residual = (insensitivity_residual(scene, b.signal, T, theta_T, self.band, self.points)
+                    if self.points else None)
+        return design, residual, written
 
-    log.info(f"verifying the {', '.join(shaped)} designs on the scene and on the high-fidelity scene")
-    designs = {b.name: _design(b.name, b.signal, runs, vmax, imax, b.tuning)
-               for b, runs in zip(shaped.values(), fork_map(verified, shaped.values()))}
-    curve = None
-    if insensitivity_points and not scene.model.rigid:
-        log.info(f"insensitivity: the baselines at {insensitivity_points} values of the uncertain field")
-        curve = insensitivity(scene, {n: d.signal for n, d in designs.items()}, T, theta_T,
-                              designs["rigid"].same.metrics.residual_amplitude, band, insensitivity_points)
-    return BaselineChecks(designs, curve)
+    def checks(self, done: list) -> BaselineChecks:
+        by_name = {b.name: result for b, result in zip(self.items, done)}
+        designs = {name: by_name[name][0] for name in self.shaped}
+        curve = None
+        if self.points:
+            curve = insensitivity_curve(self.scene, {name: by_name[name][1] for name in self.shaped},
+                                        designs["rigid"].same.metrics.residual_amplitude, self.band, self.points)
+        return BaselineChecks(designs, curve, self.out, tuple(n for n in self.shaped if by_name[n][2]))
 
 
 def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult,
-                  insensitivity_points: int = INSENSITIVITY_POINTS, checked: BaselineChecks | Forked | None = None
-                  ) -> Comparison:
+                  insensitivity_points: int = INSENSITIVITY_POINTS,
+                  checked: BaselineChecks | BegunBaselines | None = None) -> Comparison:
     """The baselines of the request (``check_baselines``, or ``checked`` when they were checked already or are
-    being checked, a ``Forked`` running it during the optimal solve, waited for after the optimal design's own
-    curve) with the (already verified) optimal ``result``; with ``insensitivity_points`` > 0 every design's
+    being checked, ``BegunBaselines`` during the optimal solve, joined after the optimal design's own curve) with the (already verified) optimal ``result``; with ``insensitivity_points`` > 0 every design's
     residual over the robust band's first field (default: EI over the first frequency +-20 %,
     ``ocp.bands.insensitivity``) at that many values."""
     vmax, imax = result.vmax, result.imax
@@ -241,7 +296,7 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
         log.info("insensitivity: the optimal design")
         own = insensitivity(scene, {"optimal": result.signal}, T, theta_T, result.rigid_residual["same"], band,
                             insensitivity_points)
-    if isinstance(checked, Forked):
+    if isinstance(checked, BegunBaselines):
         checked = checked.result()
     if checked is None:
         checked = check_baselines(scene, theta_T, T, vmax, imax, insensitivity_points, band, result)
@@ -257,7 +312,8 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     curve = checked.curve
     if curve is not None:
         curve = dataclasses.replace(curve, residual={**curve.residual, **own.residual})
-    return Comparison(scene, high_fidelity(scene), theta_T, T, vmax, imax, designs, result, curve)
+    return Comparison(scene, high_fidelity(scene), theta_T, T, vmax, imax, designs, result, curve, checked.out,
+                      checked.written)
 
 
 def _design(name: str, signal: DriveSignal, runs: dict, vmax, imax, tuning: dict) -> Design:
