@@ -39,7 +39,6 @@ from ocp.profiles import PROFILE_KINDS, make_profile
 from ocp.report import design_figures, write_summary
 from ocp.slew import optimal_slew, verified_minimum_time
 from ocp.slew_setup import robust_band
-from ocp.stagewise import CompileAhead
 from ocp.study import load_study
 from ocp.study_results import read_results
 from ocp.study_run import run_study
@@ -193,7 +192,7 @@ def _cmd_slew(args) -> int:
     vmax, imax = resolve_limits(scene, args.vmax, args.imax)
     compiled = {"auto": "auto", "yes": True, "no": False}[args.compile]
     scene, _ = _resolved(scene, theta_T, DEFAULT_TIME if args.minimum_time else args.time)
-    checked = compiling = ahead = None
+    checked = compiling = None
     written = ()
     # once here, before any fork: every forked check inherits the models (the high-fidelity one 0.6 s a process)
     build_model(scene)
@@ -206,7 +205,6 @@ def _cmd_slew(args) -> int:
             checked = BegunBaselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
                                      insensitivity_band(robust_band(scene, args.robust)), rigid_high_fidelity=False,
                                      out=Path(args.out))
-            ahead = CompileAhead()          # the solve's blocks compiled for the next run, at the lowest priority
         # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
         compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
                                     and compile_band_ahead(scene, args.insensitivity_points)))
@@ -225,14 +223,12 @@ def _cmd_slew(args) -> int:
             written = ("optimal",)
         comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
         compiling.result()
-        out = comparison.write(args.out, skip=written)
-        if ahead is not None:
-            ahead.wait()
     except BaseException:
-        for job in (checked, compiling, ahead):
+        for job in (checked, compiling):
             if job is not None:
                 job.cancel()
         raise
+    out = comparison.write(args.out, skip=written)
     print(comparison.table())
     if not comparison.optimal_beats_rigid:
         print("  WARNING: re-simulated, the optimal input leaves MORE residual vibration than the rigid design "

@@ -91,16 +91,10 @@ class Forked:
         os.close(write_fd)
         self._pid, self._fd = pid, read_fd
 
-    def cancel(self, group: bool = False) -> None:
-        """Stop the child and reap it (the result is no longer wanted: ``result()`` raises RuntimeError);
-        ``group``: with the processes of the group it leads, if it made one (``os.setpgid(0, 0)``)."""
+    def cancel(self) -> None:
+        """Stop the child and reap it (the result is no longer wanted: ``result()`` raises RuntimeError)."""
         self._fn = None
         if self._pid is not None:
-            if group:
-                try:
-                    os.killpg(self._pid, signal.SIGKILL)
-                except OSError:                     # no group yet: the child has started nothing
-                    pass
             os.kill(self._pid, signal.SIGKILL)      # a child that has exited is a zombie until reaped: no error
             os.close(self._fd)
             os.waitpid(self._pid, 0)

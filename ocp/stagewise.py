@@ -20,16 +20,13 @@ every instance's L and L_K.
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
 from model.compiled import compiled_functions, compiler, library_path
-from ocp.parallel import Forked, can_fork
 
 COMPILE_MIN_INSTANCES = 2500
 """``compiled="auto"`` compiles a block whose Function an NLP evaluates at least this many times an iteration
@@ -40,55 +37,12 @@ one solve of 20-30 iterations, a robust slew's, at this many points (an 11-sampl
 serves every later NLP of the structure."""
 
 
-COMPILE_AHEAD_MIN_INSTANCES = 1000
-"""While a ``CompileAhead`` is open, ``compiled="auto"`` compiles for later a block it evaluates in the virtual
-machine (library not cached, fewer than COMPILE_MIN_INSTANCES instances) from this many instances on. The default
-scene's slew (K = 400, degree 5: 2,000 point instances) solves in 5.4 s in the virtual machine and in 1.6 s with
-its point block compiled (13 s to compile at -O1, once): ~2 ms an instance a solve."""
-
-
-class CompileAhead:
-    """From construction to ``wait()`` or ``cancel()``: every block that ``compiled="auto"`` leaves to the virtual
-    machine with at least COMPILE_AHEAD_MIN_INSTANCES instances is compiled into the cache (``model.compiled``) in
-    a forked process at the lowest CPU priority (it takes what the job leaves idle), each library once, so that
-    the next NLP of its structure, a later run of ``flexarm slew``, finds it. The NLP being built goes on in the
-    virtual machine. One open at a time; nothing is forked where ``ocp.parallel.can_fork`` says no."""
-
-    def __init__(self):
-        global _ahead
-        self._jobs: dict[Path, Forked] = {}
-        _ahead = self
-
-    def add(self, fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) -> None:
-        if library not in self._jobs and can_fork():
-            self._jobs[library] = Forked(lambda: _compile_niced(fns, flags))
-
-    def wait(self) -> None:
-        """Wait for every compile started (raises a compile's error)."""
-        self._close()
-        for job in self._jobs.values():
-            job.result()
-
-    def cancel(self) -> None:
-        """Stop every compile, its compiler included (a library is built under a temporary name: none is left
-        half-written)."""
-        self._close()
-        for job in self._jobs.values():
-            job.cancel(group=True)
-
-    def _close(self) -> None:
-        global _ahead
-        if _ahead is self:
-            _ahead = None
-
-
-_ahead: CompileAhead | None = None
-
-
-def _compile_niced(fns: tuple[ca.Function, ...], flags: tuple[str, ...]) -> None:
-    os.setpgid(0, 0)            # a group of its own, which ``cancel`` stops with the compiler
-    os.nice(19)                 # the compiler inherits it
-    compiled_functions(fns, flags)
+QUICK_FLAGS = ("-O0",)
+COMPILE_QUICK_MIN_INSTANCES = 1000
+"""``compiled="auto"`` compiles a block of fewer than COMPILE_MIN_INSTANCES instances (whose library is not cached
+with the NLP's flags) with QUICK_FLAGS from this many instances on: the default scene's slew (K = 400, degree 5,
+2,000 point instances, 3 modes) solves in 5.8-6.6 s in the virtual machine, 2.6-2.7 s with its point block
+compiled at -O0 (2.5 s to compile, once) and 1.6-1.8 s at -O1 (14 s to compile), the same optimum to the bit."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -222,17 +176,16 @@ class _Placement:
         return ca.MX(sparsity, ca.mtimes(T, values))
 
 
-def _compile_wanted(fns: tuple[ca.Function, ...], instances: int, compiled: bool | str, flags) -> bool:
+def _compile_flags(fns: tuple[ca.Function, ...], instances: int, compiled: bool | str, flags) -> tuple | None:
+    """The compiler flags of a block's library (``flags``, or QUICK_FLAGS for "auto" below COMPILE_MIN_INSTANCES),
+    or None for the virtual machine."""
     if compiled != "auto":
-        return bool(compiled)
+        return flags if compiled else None
     if compiler() is None:
-        return False
-    library = library_path(fns, flags)
-    if library.exists() or instances >= COMPILE_MIN_INSTANCES:
-        return True
-    if _ahead is not None and instances >= COMPILE_AHEAD_MIN_INSTANCES:
-        _ahead.add(fns, flags, library)
-    return False
+        return None
+    if library_path(fns, flags).exists() or instances >= COMPILE_MIN_INSTANCES:
+        return flags
+    return QUICK_FLAGS if instances >= COMPILE_QUICK_MIN_INSTANCES else None
 
 
 def _piece(fn: ca.Function, inputs: ca.SX, variables: ca.SX, params: ca.SX, P: ca.SX, Pm: ca.MX, grow: np.ndarray,
@@ -241,7 +194,8 @@ def _piece(fn: ca.Function, inputs: ca.SX, variables: ca.SX, params: ca.SX, P: c
     repeated at the NLP's columns ``column_offsets`` (one a stage) + the variable's place, ``grow`` the NLP rows
     (ng_b, n x stages)."""
     fns, J, H = block_functions(fn)
-    if _compile_wanted(fns, grow.shape[1], compiled, flags):
+    flags = _compile_flags(fns, grow.shape[1], compiled, flags)
+    if flags is not None:
         fns = compiled_functions(fns, flags)
     A1, c1 = _affine(inputs, variables, fn.name())
     stages = column_offsets.size
@@ -284,7 +238,7 @@ def stagewise_nlp(stage: Stage, terminal: ca.Function, K: int, compiled: bool | 
     passed as the nlpsol option ``cache`` (see the module docstring). ``compiled``: True evaluates every block's
     Functions as compiled C code (the first build per block compiles, then the library is cached on disk), False
     in CasADi's virtual machine, "auto" compiled where the library is cached already or the block has at least
-    COMPILE_MIN_INSTANCES instances in the NLP."""
+    COMPILE_MIN_INSTANCES instances in the NLP, else compiled with QUICK_FLAGS from COMPILE_QUICK_MIN_INSTANCES on."""
     nz, nw, ng = stage.z.numel(), stage.w.numel(), stage.ng
     n_par = stage.P.numel()
     gK_, LK_ = terminal(stage.z, stage.P)[:2]

@@ -63,29 +63,6 @@ def test_a_cancelled_job_is_stopped_and_reaped():
     assert _children() <= before
 
 
-def test_a_cancelled_group_leader_is_stopped_with_what_it_started(tmp_path):
-    """``cancel(group=True)`` stops the processes the child started in its own group (a compiler it waits for)."""
-    pid_file = tmp_path / "pid"
-
-    def leader():
-        os.setpgid(0, 0)
-        sleeper = __import__("subprocess").Popen(["sleep", "60"])
-        pid_file.write_text(str(sleeper.pid))
-        sleeper.wait()
-
-    job = Forked(leader)
-    deadline = time.monotonic() + 10
-    while not pid_file.exists() or not pid_file.read_text():
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    job.cancel(group=True)
-    grandchild = int(pid_file.read_text())
-    deadline = time.monotonic() + 10
-    while os.path.exists(f"/proc/{grandchild}") and open(f"/proc/{grandchild}/stat").read().split()[2] != "Z":
-        assert time.monotonic() < deadline, "the group's process is still running"
-        time.sleep(0.01)
-
-
 def test_a_forked_map_is_shared_by_the_parent_that_joins_in():
     """Begun in one child; the parent, joining in after its own work, takes the items the child has not taken
     (here all after the child's first, which sleeps), and the results come back in order."""

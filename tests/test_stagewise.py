@@ -125,26 +125,28 @@ def test_implicit_and_explicit_collocation_reach_the_same_optimum():
     assert np.abs(u_a - u_b).max() <= 1e-7 * np.abs(u_a).max()
 
 
+
 @pytest.mark.skipif(compiler() is None, reason="no C compiler")
-def test_compile_ahead_compiles_for_the_next_nlp_what_auto_leaves_to_the_virtual_machine(tmp_path, monkeypatch):
-    """compiled="auto" leaves a block of fewer than COMPILE_MIN_INSTANCES instances to the virtual machine; with a
-    CompileAhead open it compiles one of at least COMPILE_AHEAD_MIN_INSTANCES (here lowered to the 8 point instances
-    of K = 4, degree 2) into the cache, which the next NLP of the structure then loads; the terminal and the
-    smaller blocks are not compiled."""
+def test_auto_compiles_a_mid_sized_block_quickly_and_equal_to_the_virtual_machine(tmp_path, monkeypatch):
+    """compiled="auto" leaves a block of fewer than COMPILE_QUICK_MIN_INSTANCES instances to the virtual machine;
+    from there on (here lowered to the 8 point instances of K = 4, degree 2) it compiles it with QUICK_FLAGS into the
+    cache, and only it (not the smaller blocks, not the terminal); the NLP evaluates exactly what the virtual
+    machine does (-O0 keeps the generated C's order of operations: equal to the bit here)."""
+    from model.compiled import library_path
     from ocp import stagewise
     monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path))
-    monkeypatch.setattr(stagewise, "COMPILE_AHEAD_MIN_INSTANCES", 8)
     model = build_model(load_scene("em-Ke0.2").with_model(modes=1))
-    opts = Options(K=4, degree=2, scheme="legendre", compiled="auto")
-    Transcription((model,), opts)
-    assert not list(tmp_path.glob("*.so"))                       # nothing compiled without a CompileAhead
-    ahead = stagewise.CompileAhead()
-    Transcription((model,), opts)
-    ahead.wait()
-    libraries = [p.name.partition("_val_")[0] for p in tmp_path.glob("*.so")]
-    assert libraries == ["point"]
-    later = stagewise.CompileAhead()
-    Transcription((model,), opts)
-    later.wait()                                                 # cached: nothing more to compile
-    assert [p.name.partition("_val_")[0] for p in tmp_path.glob("*.so")] == ["point"]
-    assert stagewise._ahead is None
+    opts = dict(K=4, degree=2, scheme="legendre")
+    vm = Transcription((model,), Options(**opts, compiled="auto"))
+    assert not list(tmp_path.glob("*.so"))
+    monkeypatch.setattr(stagewise, "COMPILE_QUICK_MIN_INSTANCES", 8)
+    quick = Transcription((model,), Options(**opts, compiled="auto"))
+    libraries = list(tmp_path.glob("*.so"))
+    point = next(b.fn for b in quick.blocks.blocks if b.fn.name() == "point")
+    assert libraries == [library_path(stagewise.block_functions(point)[0], stagewise.QUICK_FLAGS)]
+    rng = np.random.default_rng(3)
+    x, p = rng.uniform(-1, 1, vm.n_var), rng.uniform(0.5, 2.0, vm.n_par)
+    lam_g = rng.uniform(-1, 1, vm.derivatives["fatrop"]["nlp_jac_g"].size1_out(0))
+    for a, b in zip(quick.derivatives["fatrop"]["nlp_hess_l"](x, p, 0.3, lam_g),
+                    vm.derivatives["fatrop"]["nlp_hess_l"](x, p, 0.3, lam_g)):
+        assert np.array_equal(ca.DM(a).full(), ca.DM(b).full())
