@@ -10,7 +10,8 @@ from .inverse import rigid_design, shortest_feasible_time
 from .measurements import Measurements, simulated_measurements
 from .profiles import PROFILE_KINDS, make_profile
 from .shaping import SHAPERS, make_shaper, shaped_profile
-from .slew import minimum_time_slew, optimal_slew, verified_minimum_time
+from .minimum_time import minimum_time_slew
+from .slew import optimal_slew, verified_minimum_time
 from .slew_result import SlewResult
 from .study import load_study
 from .study_results import read_results

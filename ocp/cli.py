@@ -27,7 +27,7 @@ from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
 from model.simulate import DriveSignal, compile_ahead, simulate
 from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
-                             LIMIT, POSITIVE_TIME, RTOL, T_END, TIME, Parser)
+                             LIMIT, POSITIVE_TIME, RESIDUAL, RTOL, T_END, TIME, Parser)
 from ocp.bands import compile_band_ahead
 from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
 from ocp.comparison import (INSENSITIVITY_POINTS, BegunBaselines, compare_slews, input_column, insensitivity_band,
@@ -209,7 +209,8 @@ def _cmd_slew(args) -> int:
         compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
                                     and compile_band_ahead(scene, args.insensitivity_points)))
         if args.minimum_time:
-            result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust, K=args.K,
+            result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust,
+                                           residual_max=args.residual_max, K=args.K,
                                            degree=args.degree or 3, scheme=args.scheme, solver=args.solver,
                                            compiled=compiled)
         else:
@@ -335,8 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "asks)")
     sl.add_argument("--quiet", action="store_true", help="do not print the stages on stderr as they go")
     sl.add_argument("--minimum-time", action="store_true",
-                    help="the shortest slew within the limits with no residual vibration (free T; with --robust "
-                         "the samples share the input and T); the baselines are compared at that time")
+                    help="the shortest slew within the limits with no residual vibration (free T); with --robust "
+                         "the shortest T at which one input leaves at most --residual-max over the band (a search "
+                         "over T of robust slews); the baselines are compared at that time")
+    sl.add_argument("--residual-max", type=RESIDUAL, default=None,
+                    help="with --minimum-time --robust: the largest residual amplitude [m] allowed anywhere on the "
+                         "band's dense check (default 5 %% of the rigid cycloidal design's at its shortest time "
+                         "within the limits)")
     sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
                     help="values of the uncertain field (the robust band's first field; else EI over the first "
                          f"frequency +-20 %%) on every design's insensitivity curve (default {INSENSITIVITY_POINTS}; "

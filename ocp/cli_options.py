@@ -112,6 +112,7 @@ ATOL = _value(float, lambda v: 1e-20 <= v < 1, "must lie in [1e-20, 1) (CVODES f
 INTERVALS = _value(int, lambda v: MIN_INTERVALS <= v <= 4000, f"must be an integer in {MIN_INTERVALS}..4000 (fewer "
                    "intervals over-determine the rest-to-rest NLP; 4000 is 10 x the refinement's cap)")
 DEGREE = _value(int, lambda v: 1 <= v <= 5, "must be an integer in 1..5")
+RESIDUAL = _value(float, lambda v: 1e-12 <= v <= 10.0, "must be a residual amplitude in [1e-12, 10] m")
 CURVE_POINTS = _value(int, lambda v: v == 0 or 3 <= v <= 401, "must be 0 (no curve) or an integer in 3..401")
 DASK_ADDRESS = re.compile(r"(?:(?:tcp|tls|ws|wss|ucx)://)?"                      # [scheme://]HOST[:PORT]
                           r"(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9](?:[A-Za-z0-9.-]*[A-Za-z0-9])?)(?::(\d{1,5}))?")
@@ -177,6 +178,9 @@ def _check_slew(args) -> None:
     _check_path("--out", args.out, folder=True)
     if args.robust is not None:
         args.robust = parse_robust(args.robust, scene)
+    if args.residual_max is not None and not (args.minimum_time and args.robust):
+        _refuse("--residual-max", f"{args.residual_max:g}", "is the tolerance of a robust minimum-time slew: give "
+                "it with --minimum-time and --robust")
 
 
 def _check_design(args) -> None:

@@ -26,7 +26,6 @@ worst residual energy, then a dense check of the band), and minimum-time slews (
 from __future__ import annotations
 
 import dataclasses
-import functools
 import logging
 import math
 from dataclasses import dataclass
@@ -34,19 +33,23 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.dynamics import build_model
+from model.compiled import compiler
 from model.errors import InfeasibleSlew, InputError, SolverFailed
 from model.scene import Scene
 from model.simulate import DriveSignal, simulate
 from ocp.baselines import shaper_tuning
-from ocp.collocation import (DEGREES, MAX_K, CollocationSolution, NLPInfeasible, default_intervals, default_mesh,
+from ocp.collocation import (DEGREES, MAX_K, CollocationSolution, NLPInfeasible, default_mesh,
                              solve)
 from ocp.inverse import peak_values, resolve_limits, round_up, shortest_feasible_time
 from ocp.profiles import make_profile
 from ocp.shaping import make_shaper
-from ocp.slew_result import SlewResult, verify_slew
+from ocp.bands import INSENSITIVITY_LEVEL, verify_band
+from ocp.inverse import rigid_design
+from ocp.minimum_time import minimum_time_slew, rigid_minimum_time
+from ocp.slew_result import BAND_POINTS, BAND_RANDOM_POINTS, SlewResult, verify_slew
 from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
 from ocp.transcription import Options, SlewRequest, transcribe
-from ocp.verify import LIMIT_RTOL, exceeds
+from ocp.verify import LIMIT_RTOL, exceeds, verify
 
 log = logging.getLogger(__name__)
 """Progress of the long steps (INFO): ``flexarm slew`` shows it on stderr with the elapsed time."""
@@ -74,17 +77,30 @@ em-cantilever 45 deg in 4 s, 24 V / 10 A, K = 400, degree 5: 3 modes 2.0 / 33 % 
 the optimum carry content at the modes' frequencies). em-Ke0.2 in 2.2 s: 0.02 / 0.72 % -> -, 0.11 / 0.48 %,
 0.86 / 1.06 %; jsv-3m 30 deg in 2 s: -> 0.28 / 1.0 %, 0.41 / 1.1 %, 2.4 / 3.2 %.
 scripts/bench_presets_vs_baselines.py measures every preset against the baselines."""
+ROBUST_WEIGHTS = {"smooth": 1e-9, "kink": 1e-10}
+"""A robust slew's slope and kink weights (over DEFAULT_WEIGHTS): its worst sample's residual energy is 10-1000 x
+a nominal optimum's, and at DEFAULT_WEIGHTS' 1e-6 / 1e-7 the smoothness terms, not the band, set it. Worst
+residual over the band on the scene (41 points) / the high-fidelity scene (5 points), smooth weight 1e-6 (the
+default), 1e-8, 1e-9, 1e-10 (kink weight smooth / 10): em-Ke0.2, pi/4 at 24 V / 10 A, EI +-10 %, K = 160: 2.0 s
+107 um (scene) -> -, 6.1 um, -; 1.84 s -> 225 / 239, 85 / 144, 54 / 105 um; EI x 0.64..1.44 in 2.2 s (K = 90)
+97 / 91 um -> 39 / 32, 33 / 35 um; jsv-3m, pi/6 in 2 s, EI +-20 % (K = 60) 490 / 480 um -> 168 / 158, 33 / 30 um.
+(/tmp experiments, 2026-12-22; ``scripts/bench_robust_targets.py`` measures the targets with the defaults.)"""
 
 
 
 @dataclass(frozen=True, eq=False)
 class _Slew:
     """What every solve of one optimal slew shares: the scene and its robust samples (optimisation scenes),
-    the request, the NLP's structure options and objective weights, the solver and its options."""
+    the request, the optimisation scene and the electrical choice made for it (``optimisation_scene``), the band
+    ({field: (lo, hi)}, {} for one arm), the NLP's structure options and objective weights, the solver and its
+    options."""
 
     scene: Scene
     samples: tuple[Scene, ...]
     request: SlewRequest
+    optimisation_scene: Scene
+    electrical_choice: str
+    band: dict
     electrical: str
     scheme: str
     hold: str
@@ -144,34 +160,54 @@ def optimal_slew(scene: Scene, theta_T: float, T: float, vmax: float | None = No
     vmax, imax = resolve_limits(scene, vmax, imax)
     band = robust_band(scene, robust)
     K, degree, note = _mesh(scene, T, K, degree, scheme, bool(band), max_K)
-    opt_scene, choice = optimisation_scene(scene, T, K, electrical)
-    request = SlewRequest(T, theta_T, vmax, imax, theta_dot_max, tip_max)
-    if raise_infeasible and not _cycloid_within_limits(scene, theta_T, T, vmax, imax):
-        log.info("optimal slew: the rigid-body minimum time under the limits (is the request feasible?)")
-        rigid_min = rigid_minimum_time(scene, theta_T, vmax, imax)
-        if rigid_min is not None and T < rigid_min * (1 - 1e-6):
-            raise _infeasible(scene, request, rigid_min)
-    slew = _Slew(scene, tuple(sample_scenes(opt_scene, band)), request, electrical, scheme, hold, worst_case,
-                 compiled, {**DEFAULT_WEIGHTS, **(weights or {})}, solver, solver_options,
-                 fatrop_time_cap, raise_infeasible)
+    slew = _prepare(scene, SlewRequest(T, theta_T, vmax, imax, theta_dot_max, tip_max), band, K,
+                    electrical=electrical, scheme=scheme, hold=hold, worst_case=worst_case, compiled=compiled,
+                    weights=weights, solver=solver, solver_options=solver_options, time_cap=fatrop_time_cap,
+                    raise_infeasible=raise_infeasible)
     done = _refined_solve(slew, refinement_meshes(K, degree, max_K), verify_result and refine, max_K)
+    return _within_current_limit(_result(slew, done, note, verify_result), _resolver(slew, max_K))
 
-    def result(done: _Refined, notes: list[str]) -> SlewResult:
-        sol = done.solution
-        res = SlewResult(scene, theta_T, T, sol.signal, sol.solver, sol.status, sol.iterations, sol.solve_time_s,
-                         done.total_solve_time_s, sol.objective, sol, done.K, done.degree, scheme, hold, opt_scene,
-                         choice, vmax, imax, refinements=done.history, note="; ".join(note + done.notes + notes),
-                         robust=band or None, mesh_resolved=done.mesh_resolved)
-        return verify_slew(res) if verify_result else res
 
+def _prepare(scene: Scene, request: SlewRequest, band: dict, K: int, *, electrical: str, scheme: str, hold: str,
+             worst_case: bool, compiled, weights: dict | None, solver: str, solver_options: dict | None,
+             time_cap: float | None, raise_infeasible: bool) -> _Slew:
+    """The ``_Slew`` of one request on K intervals: its optimisation scene and samples, the objective weights
+    (DEFAULT_WEIGHTS, ROBUST_WEIGHTS over them for a band, then ``weights``), after an InfeasibleSlew when
+    (``raise_infeasible``) the request is shorter than the rigid-body minimum time under its limits."""
+    opt_scene, choice = optimisation_scene(scene, request.T, K, electrical)
+    r = request
+    if raise_infeasible and not _cycloid_within_limits(scene, r.theta_T, r.T, r.umax, r.imax):
+        log.info("optimal slew: the rigid-body minimum time under the limits (is the request feasible?)")
+        rigid_min = rigid_minimum_time(scene, r.theta_T, r.umax, r.imax)
+        if rigid_min is not None and r.T < rigid_min * (1 - 1e-6):
+            raise _infeasible(scene, request, rigid_min)
+    w = {**DEFAULT_WEIGHTS, **(ROBUST_WEIGHTS if band else {}), **(weights or {})}
+    return _Slew(scene, tuple(sample_scenes(opt_scene, band)), request, opt_scene, choice, band, electrical,
+                 scheme, hold, worst_case, compiled, w, solver, solver_options, time_cap, raise_infeasible)
+
+
+def _result(slew: _Slew, done: _Refined, notes: list[str], verify_result: bool = True) -> SlewResult:
+    """The SlewResult of a solved ``_Slew`` (verified: ``verify_slew``), ``notes`` before the solves' own."""
+    sol, r = done.solution, slew.request
+    res = SlewResult(slew.scene, r.theta_T, r.T, sol.signal, sol.solver, sol.status, sol.iterations,
+                     sol.solve_time_s, done.total_solve_time_s, sol.objective, sol, done.K, done.degree, slew.scheme,
+                     slew.hold, slew.optimisation_scene, slew.electrical_choice, r.umax, r.imax,
+                     refinements=done.history, note="; ".join(notes + done.notes), robust=slew.band or None,
+                     mesh_resolved=done.mesh_resolved)
+    return verify_slew(res) if verify_result else res
+
+
+def _resolver(slew: _Slew, max_K: int):
+    """``resolve(nlp_imax, previous result)`` for ``_within_current_limit``: the slew solved again on the previous
+    result's mesh with the NLP's current bound at nlp_imax [A], warm-started from it, and verified."""
     def resolve(nlp_imax: float, prev: SlewResult) -> SlewResult:
-        tight = dataclasses.replace(slew, request=dataclasses.replace(request, imax=nlp_imax))
+        tight = dataclasses.replace(slew, request=dataclasses.replace(slew.request, imax=nlp_imax))
         again = _refined_solve(tight, [(prev.K, prev.degree)], False, max_K, start=prev.collocation)
-        return result(dataclasses.replace(again, history=prev.refinements + again.history, notes=done.notes,
-                                          total_solve_time_s=prev.total_solve_time_s + again.total_solve_time_s,
-                                          mesh_resolved=prev.mesh_resolved), [])
-
-    return _within_current_limit(result(done, []), resolve)
+        done = dataclasses.replace(again, history=prev.refinements + again.history, notes=[prev.note] * bool(prev.note),
+                                   total_solve_time_s=prev.total_solve_time_s + again.total_solve_time_s,
+                                   mesh_resolved=prev.mesh_resolved)
+        return dataclasses.replace(_result(tight, done, []), imax=slew.request.imax)
+    return resolve
 
 
 def _cycloid_within_limits(scene: Scene, theta_T: float, T: float, vmax, imax) -> bool:
@@ -310,86 +346,46 @@ def _infeasible(scene: Scene, r: SlewRequest, shortest: float | None) -> Infeasi
     return InfeasibleSlew(msg, None if state_bounds else shortest)
 
 
-# ---- minimum time ---------------------------------------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class MinimumTime:
-    """A minimum-time slew: T [s], the collocation solution and its signal, solver stats."""
-
-    T: float
-    solution: CollocationSolution
-    scene: Scene
-
-    @property
-    def signal(self) -> DriveSignal:
-        return self.solution.signal
 
 
-def rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int = 400) -> float | None:
-    """Rigid-body minimum slew time [s] under the limits (collocation on the RIGID model); None without limits.
+# ---- minimum time -------------------------------------------------------------------------------------------
 
-    It converges as 1/K from above (the piecewise-linear voltage ramps the current up, over and down within an
-    interval each): em-Ke0.2, pi/4 at 24 V / 10 A: 1.777 s at K = 60, 1.746 (120), 1.730 (240), 1.7246 (400),
-    against 1.7159 s for the exact current-limited bang-bang (the voltage limit does not bind there)."""
-    if vmax is None and imax is None:
-        return None
-    return _rigid_minimum_time(scene, theta_T, vmax, imax, K)
-
-
-@functools.lru_cache(maxsize=64)
-def _rigid_minimum_time(scene: Scene, theta_T: float, vmax, imax, K: int) -> float:
-    rigid = scene.with_model(rigid=True)
-    return minimum_time_slew(rigid, theta_T, vmax, imax, K=K, degree=3, scheme="radau", solver="ipopt",
-                             electrical="keep", zero_vibration=False).T
-
-
-def minimum_time_slew(scene: Scene, theta_T: float, vmax, imax, *, K: int | None = None, degree: int = 3,
-                      scheme: str = "legendre", electrical: str = "auto", zero_vibration: bool = True,
-                      T_guess: float | None = None, solver: str = "auto", robust: dict | None = None,
-                      compiled: bool | str = "auto") -> MinimumTime:
-    """The shortest T [s] reaching theta_T at rest under |V| <= vmax, |i| <= imax, with (zero_vibration) the
-    vibration energy at T driven to zero (weight 1e4 on E(T)/E_ref). K default: ``default_intervals`` at the
-    cycloidal shortest time (the first mode alone was not enough: em-Ke0.2 at 24 V / 10 A reached T = 1.76 s
-    with 93 um re-simulated but 1.7 mm on the high-fidelity scene). ``robust`` as in ``optimal_slew``: the samples
-    share the input and T, and the worst one's vibration energy is driven to zero. ``compiled`` as in
-    ``optimal_slew``. Verify the result (``ocp.verify.verify``, or ``verified_minimum_time``)."""
-    vmax, imax = resolve_limits(scene, vmax, imax)
-    if vmax is None and imax is None:
-        raise InputError("a minimum-time slew needs vmax or imax")
-    if T_guess is None:
-        T_guess = shortest_feasible_time(scene, "cycloidal", theta_T, vmax, imax)
-    if K is None:
-        K = default_intervals(scene, T_guess, degree, scheme)
-    opt_scene, _ = optimisation_scene(scene, T_guess, K, electrical)
-    models = tuple(build_model(s) for s in sample_scenes(opt_scene, robust_band(scene, robust)))
-    log.info(f"minimum-time slew: building the NLP (K = {K}, degree {degree}, {len(models)} sample(s))")
-    tr = transcribe(models, Options(K=K, degree=degree, scheme=scheme, hold="linear", free_time=True,
-                                    worst_case=len(models) > 1, compiled=compiled))
-    request = SlewRequest(T_guess, theta_T, vmax, imax, T_bounds=(0.05, 2.0))
-    ref = rigid_reference(models, request, tr)
-    guess = tr.pack_guess(ref.xk, ref.xc, ref.u, T_guess=1.0)
-    w = {"vib": 1e4 if zero_vibration else 0.0, "smooth": 1e-6, "copper": 0.0, "time": 1.0}
-    sol = solve(tr, request, ref.scaling, [m.p for m in models], guess, w, solver)
-    log.info(f"minimum-time slew: T = {sol.T:.4g} s ({sol.solver} {sol.status}, {sol.iterations} iterations)")
-    return MinimumTime(sol.T, sol, scene)
+MINIMUM_TIME_RTOL = 5e-3
+"""A robust minimum-time search stops when its bracket [T_lo, T_hi] is narrower than this fraction of T_hi (9 ms
+on em-Ke0.2's 1.8 s slews: four solves from the shaped bang-bang's time)."""
+MINIMUM_TIME_WIDENINGS = 4
+"""How often the search's upper end T_hi moves to twice its distance from the rigid-body bound when no robust slew
+meets the residual there (em-Ke0.2: 1.837 -> 1.949 -> 2.174 ... s, at most 16 x the EI shaper's duration on)."""
 
 
 def verified_minimum_time(scene: Scene, theta_T: float, vmax=None, imax=None, *, robust: dict | None = None,
-                          **options) -> SlewResult:
-    """The minimum-time slew (``minimum_time_slew``, ``options`` passed on) as a verified SlewResult, its T the
-    slew time; ``minimum_time`` in its summary: T [s], the rigid-body bound under the same limits
-    (``rigid_minimum_time``) and what a shaper user would do, the rigid bang-bang passed through the ZVD and
-    EI shapers tuned to the drive-connected mode (the bound plus each shaper's duration [s])."""
+                          residual_max: float | None = None, **options) -> SlewResult:
+    """The minimum-time slew as a verified SlewResult, its T the slew time; ``minimum_time`` in its summary: T [s],
+    the rigid-body bound under the same limits (``rigid_minimum_time``) and what a shaper user would do, the rigid
+    bang-bang passed through the ZVD and EI shapers tuned to the drive-connected mode (the bound plus each
+    shaper's duration [s]).
+
+    One arm: the free-time NLP (``minimum_time_slew``, ``options`` passed on) with its vibration driven to zero.
+    A band (``robust`` as in ``optimal_slew``): the shortest T at which one input, shared by the band's samples,
+    leaves at most ``residual_max`` [m] on the scene's dense check of the band (``_robust_minimum_time``; default
+    5 % of the yardstick, ``robust_yardstick``); ``options``: K, degree, scheme, solver, compiled of its solves."""
     vmax, imax = resolve_limits(scene, vmax, imax)
     band = robust_band(scene, robust)
+    if residual_max is not None and not band:
+        raise InputError(f"residual_max = {residual_max!r}: only a robust minimum-time slew has one (give a band)")
     bound = rigid_minimum_time(scene, theta_T, vmax, imax)
-    shaped = {}
-    if not scene.model.rigid and bound is not None:
+    if bound is None:
+        raise InputError("a minimum-time slew needs vmax or imax")
+    times = {"rigid_bound": bound}
+    if not scene.model.rigid:
         f, zeta = shaper_tuning(scene)
-        shaped = {f"{name}_shaped_bang_bang": bound + make_shaper(name, f, zeta).duration for name in ("zvd", "ei")}
+        times.update({f"{name}_shaped_bang_bang": bound + make_shaper(name, f, zeta).duration
+                      for name in ("zvd", "ei")})
+    if band:
+        return _robust_minimum_time(scene, theta_T, vmax, imax, band, residual_max, times, options)
 
     def result(nlp_imax, prev: SlewResult | None = None) -> SlewResult:
-        mt = minimum_time_slew(scene, theta_T, vmax, nlp_imax, robust=band, **options)
+        mt = minimum_time_slew(scene, theta_T, vmax, nlp_imax, **options)
         sol = mt.solution
         K = sol.t.size - 1
         opt_scene, choice = optimisation_scene(scene, mt.T, K, options.get("electrical", "auto"))
@@ -397,7 +393,89 @@ def verified_minimum_time(scene: Scene, theta_T: float, vmax=None, imax=None, *,
         return verify_slew(SlewResult(scene, theta_T, mt.T, sol.signal, sol.solver, sol.status, sol.iterations,
                                       sol.solve_time_s, total, sol.objective, sol, K, sol.x_colloc.shape[2],
                                       options.get("scheme", "legendre"), "linear", opt_scene, choice, vmax, imax,
-                                      note=sol.note, robust=band or None,
-                                      minimum_time={"T": mt.T, "rigid_bound": bound, **shaped}))
+                                      note=sol.note, minimum_time={"T": mt.T, **times}))
 
     return _within_current_limit(result(imax), result)
+
+
+def robust_yardstick(scene: Scene, theta_T: float, vmax, imax) -> float:
+    """The residual amplitude [m] of the rigid cycloidal design on the nominal scene at its shortest time within
+    the limits (``shortest_feasible_time``): the slew a user of the rigid design would run, the yardstick of a
+    robust minimum-time slew's residual (issue 13: a fixed number per case, not the rigid residual at each
+    sample)."""
+    T = shortest_feasible_time(scene, "cycloidal", theta_T, vmax, imax)
+    return verify(scene, rigid_design(scene, make_profile("cycloidal", theta_T, T)).signal, T,
+                  theta_T).metrics.residual_amplitude
+
+
+def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, residual_max: float | None,
+                         times: dict, options: dict) -> SlewResult:
+    """The robust minimum-time slew: bisection on T of fixed-time robust slews (``optimal_slew``'s NLP, no
+    refinement), each judged by the scene's dense check of the band (``ocp.bands.verify_band``: BAND_POINTS a field
+    and, for several fields, BAND_RANDOM_POINTS random points): T is acceptable when the solve succeeds and the
+    worst residual is at most ``residual_max`` [m]. The bracket starts at [rigid-body bound, EI-shaped bang-bang
+    time] (1.25 x the bound on a rigid model; the upper end widened up to MINIMUM_TIME_WIDENINGS times until
+    acceptable) and ends within MINIMUM_TIME_RTOL. Every solve is the same NLP (the robust default mesh at the
+    first upper end, or K / degree as given; point blocks compiled where a C compiler is, for ``compiled="auto"``),
+    warm-started from the acceptable solution nearest in time. The slew at the bracket's upper end is then verified
+    as any slew (``verify_slew``: the high-fidelity scene and its band too) and kept within imax
+    (``_within_current_limit``); ``minimum_time`` in its summary also holds ``residual_max`` and the ``search``
+    (T, acceptable, worst residual [m], solver status of each solve). One free-time NLP for the whole band did not
+    converge in 500 Ipopt iterations (~20 min, em-Ke0.2, EI +-10 %); a fixed-time one does in 30-55. SolverFailed
+    when no T up to the widened upper end is acceptable."""
+    if residual_max is None:
+        residual_max = INSENSITIVITY_LEVEL * robust_yardstick(scene, theta_T, vmax, imax)
+    elif not (math.isfinite(residual_max) and residual_max > 0):
+        raise InputError(f"residual_max = {residual_max!r}: must be a finite length > 0 [m]")
+    opts = {"K": None, "degree": None, "scheme": "legendre", "solver": "auto", "compiled": "auto", **options}
+    unknown = set(opts) - {"K", "degree", "scheme", "solver", "compiled", "electrical"}
+    if unknown:
+        raise InputError(f"robust minimum time: unknown option(s) {sorted(unknown)}")
+    random = BAND_RANDOM_POINTS if len(band) > 1 else 0
+    search: list[dict] = []
+    accepted: dict[float, tuple[_Slew, _Refined]] = {}
+
+    lo = times["rigid_bound"]
+    hi = times.get("ei_shaped_bang_bang", lo * 1.25)
+    # one mesh for every T (the one resolving the band at the bracket's first upper end; shorter slews are resolved
+    # finer): every solve is then the same NLP, built once, its point blocks compiled where a compiler is
+    K, degree, _ = _mesh(scene, hi, opts["K"], opts["degree"], opts["scheme"], True, MAX_K)
+    compiled = compiler() is not None if opts["compiled"] == "auto" else opts["compiled"]
+
+    def attempt(T: float) -> bool:
+        slew = _prepare(scene, SlewRequest(T, theta_T, vmax, imax), band, K, electrical=opts.get("electrical", "auto"),
+                        scheme=opts["scheme"], hold="linear", worst_case=True, compiled=compiled, weights=None,
+                        solver=opts["solver"], solver_options=None, time_cap=None, raise_infeasible=False)
+        start = accepted[min(accepted, key=lambda t: abs(t - T))][1].solution if accepted else None
+        try:
+            done = _refined_solve(slew, [(K, degree)], False, MAX_K, start=start)
+        except (NLPInfeasible, SolverFailed) as exc:
+            search.append({"T": T, "acceptable": False, "worst_residual": None, "status": str(exc)})
+            log.info(f"robust minimum time: T = {T:.4g} s: no slew ({exc})")
+            return False
+        check = verify_band(scene, done.solution.signal, T, theta_T, band, BAND_POINTS, random)
+        ok = check.worst <= residual_max
+        search.append({"T": T, "acceptable": ok, "worst_residual": check.worst, "status": done.solution.status})
+        log.info(f"robust minimum time: T = {T:.4g} s leaves {check.worst:.3g} m over the band "
+                 f"({'within' if ok else 'above'} {residual_max:.3g} m)")
+        if ok:
+            accepted[T] = (slew, done)
+        return ok
+
+    bound = lo
+    for _ in range(MINIMUM_TIME_WIDENINGS + 1):
+        if attempt(hi):
+            break
+        lo, hi = hi, bound + 2.0 * (hi - bound)
+    else:
+        raise SolverFailed(f"robust minimum time: no slew up to {lo:.4g} s leaves at most {residual_max:.3g} m "
+                           f"over the band {band} (search: {[round(s['T'], 4) for s in search]} s)")
+    while hi - lo > MINIMUM_TIME_RTOL * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if attempt(mid) else (mid, hi)
+    slew, done = accepted[hi]
+    summary = {"T": hi, **times, "residual_max": residual_max, "search": search}
+    res = dataclasses.replace(_result(slew, done, []), minimum_time=summary)
+    resolve = _resolver(slew, MAX_K)
+    return _within_current_limit(res, lambda nlp_imax, prev: dataclasses.replace(resolve(nlp_imax, prev),
+                                                                                minimum_time=summary))
