@@ -31,7 +31,7 @@ from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POIN
 from ocp.bands import compile_band_ahead
 from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
 from ocp.comparison import (INSENSITIVITY_POINTS, BegunBaselines, compare_slews, input_column, insensitivity_band,
-                             write_design)
+                             slew_rigid_runs, write_design)
 from ocp.identify_cli import add_identify_parser
 from ocp.inverse import enforce_limits, resolve_limits, rigid_design
 from ocp.parallel import Forked
@@ -200,10 +200,10 @@ def _cmd_slew(args) -> int:
     try:
         if not args.minimum_time:
             # the baselines do not depend on the optimal design: checked and written on the other core while it is
-            # solved, this process joining in when its own design is done (the rigid design's high-fidelity check
-            # is the slew's own)
+            # solved, this process joining in when its own design is done (the rigid design's checks are the
+            # slew's own)
             checked = BegunBaselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
-                                     insensitivity_band(robust_band(scene, args.robust)), rigid_high_fidelity=False,
+                                     insensitivity_band(robust_band(scene, args.robust)), rigid_from_slew=True,
                                      out=Path(args.out))
         # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
         compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
@@ -222,6 +222,11 @@ def _cmd_slew(args) -> int:
                          {"model": v["same"], "high-fidelity": v["high_fidelity"]}, result.T, theta_T,
                          input_column(scene))
             written = ("optimal",)
+            rigid = slew_rigid_runs(result, checked.rigid_signal)      # and the rigid design's, which it verified
+            if rigid is not None:
+                write_design(Path(args.out), "rigid", checked.rigid_signal, rigid, result.T, theta_T,
+                             input_column(scene))
+                written += ("rigid",)
         comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
         compiling.result()
     except BaseException:

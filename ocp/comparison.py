@@ -11,7 +11,6 @@ scenes, the high-fidelity figures, a shaped design's tuning, and for the optimal
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
 import math
@@ -23,7 +22,7 @@ import numpy as np
 from model.dynamics import build_model
 from model.scene import Scene
 from model.simulate import DriveSignal
-from ocp.bands import Insensitivity, compile_mode, insensitivity, insensitivity_curve, insensitivity_residual
+from ocp.bands import Insensitivity, compile_mode, insensitivity_curve, insensitivity_residual
 from ocp.baselines import BASELINES, baselines
 from ocp.parallel import ForkedMap, fork_map
 from ocp.report import design_figures, plot_comparison, plot_insensitivity, write_summary
@@ -193,11 +192,12 @@ class Comparison:
 @dataclass(frozen=True, eq=False)
 class BaselineChecks:
     """The baselines of a request verified (``check_baselines``): {name: Design} in BASELINES order, their
-    insensitivity curve (None without one), and the folder their files were written to with the names of those
-    written there (``check_baselines``'s ``out``; None and ())."""
+    insensitivity residuals {name: (points,) [m]} (None without a curve; ``compare_slews`` draws the curve), and
+    the folder their files were written to with the names of those written there (``check_baselines``'s ``out``;
+    None and ())."""
 
     designs: dict
-    curve: Insensitivity | None
+    residual: dict | None
     out: Path | None = None
     written: tuple[str, ...] = ()
 
@@ -210,17 +210,18 @@ def insensitivity_band(robust: dict | None) -> tuple[str, float, float] | None:
 
 def check_baselines(scene: Scene, theta_T: float, T: float, vmax, imax,
                     insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
-                    slew: SlewResult | None = None, rigid_high_fidelity: bool = True,
+                    slew: SlewResult | None = None, rigid_from_slew: bool = False,
                     out: Path | None = None) -> BaselineChecks:
     """Verify the baselines of the request (``ocp.baselines.baselines``) on the scene and on its high-fidelity
     version, two designs at a time (``ocp.parallel.fork_map``), and with ``insensitivity_points`` > 0 their
     residual at that many values of ``band`` (``insensitivity_band``; ``ocp.bands.insensitivity``). ``slew``: a
     verified optimal slew of the same request, whose verification of the rigid design (its yardstick) is reused.
-    ``rigid_high_fidelity`` False leaves the rigid design's high-fidelity verification to ``compare_slews`` (its
-    ``high_fidelity`` None, its verdict the scene's alone), which takes the optimal slew's own of the same signal
-    (``flexarm slew`` checks the baselines while the slew, which verifies the rigid design too, is solved).
-    ``out``: each design's files (``write_design``) are written there as soon as it is verified on both scenes."""
-    work = _BaselineWork(scene, theta_T, T, vmax, imax, insensitivity_points, band, slew, rigid_high_fidelity, out)
+    ``rigid_from_slew`` True leaves the rigid design's verifications to ``compare_slews`` (its Design's ``same``
+    and ``high_fidelity`` None, its verdicts {}), which takes the optimal slew's own of the same signal
+    (``flexarm slew`` checks the baselines while the slew, which verifies the rigid design too, is solved, and
+    writes the rigid design's files with its own: ``slew_rigid_runs``). ``out``: each design's files
+    (``write_design``) are written there as soon as it is verified."""
+    work = _BaselineWork(scene, theta_T, T, vmax, imax, insensitivity_points, band, slew, rigid_from_slew, out)
     return work.checks(fork_map(work.job, work.items))
 
 
@@ -233,9 +234,9 @@ class BegunBaselines:
 
     def __init__(self, scene: Scene, theta_T: float, T: float, vmax, imax,
                  insensitivity_points: int = INSENSITIVITY_POINTS, band: tuple | None = None,
-                 rigid_high_fidelity: bool = True, out: Path | None = None):
+                 rigid_from_slew: bool = False, out: Path | None = None):
         self._work = _BaselineWork(scene, theta_T, T, vmax, imax, insensitivity_points, band, None,
-                                   rigid_high_fidelity, out)
+                                   rigid_from_slew, out)
         self._map = ForkedMap(self._work.job, self._work.items)
 
     def result(self) -> BaselineChecks:
@@ -244,21 +245,25 @@ class BegunBaselines:
     def cancel(self) -> None:
         self._map.cancel()
 
+    @property
+    def rigid_signal(self) -> DriveSignal:
+        return self._work.shaped["rigid"].signal
+
 
 class _BaselineWork:
     """The jobs of ``check_baselines``: ``job(baseline)`` -> (Design, insensitivity residual or None, written),
     one for each of ``items``; ``checks`` makes the BaselineChecks of their results."""
 
-    def __init__(self, scene, theta_T, T, vmax, imax, insensitivity_points, band, slew, rigid_high_fidelity, out):
+    def __init__(self, scene, theta_T, T, vmax, imax, insensitivity_points, band, slew, rigid_from_slew, out):
         self.scene, self.theta_T, self.T, self.vmax, self.imax = scene, theta_T, T, vmax, imax
-        self.slew, self.rigid_high_fidelity, self.out, self.band = slew, rigid_high_fidelity, out, band
+        self.slew, self.rigid_from_slew, self.out, self.band = slew, rigid_from_slew, out, band
         self.points = insensitivity_points if insensitivity_points and not scene.model.rigid else 0
         self.hifi = high_fidelity(scene)
         self.shaped = baselines(scene, theta_T, T, vmax, imax)
         self.compiled = compile_mode(build_model(scene), (len(self.shaped) + 1) * (1 + insensitivity_points))
-        # the rigid design's job is the shortest without its high-fidelity check: last, so that the processes
-        # sharing the jobs finish together
-        self.items = sorted(self.shaped.values(), key=lambda b: b.name == "rigid" and not rigid_high_fidelity)
+        # the rigid design's job is the shortest without its checks: last, so that the processes sharing the jobs
+        # finish together
+        self.items = sorted(self.shaped.values(), key=lambda b: b.name == "rigid" and rigid_from_slew)
         log.info(f"verifying the {', '.join(self.shaped)} designs on the scene and on the high-fidelity scene"
                  + (f", each at {self.points} values of the uncertain field" if self.points else ""))
 
@@ -266,11 +271,13 @@ class _BaselineWork:
         scene, T, theta_T, slew = self.scene, self.T, self.theta_T, self.slew
         reuse = b.name == "rigid" and slew is not None and _same_signal(slew.rigid_signal, b.signal)
         known = slew.rigid_verification if reuse else {}
-        runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=self.compiled)}
-        if b.name != "rigid" or self.rigid_high_fidelity or reuse:
-            runs["high_fidelity"] = known.get("high_fidelity") or verify(self.hifi, b.signal, T, theta_T)
-        design = _design(b.name, b.signal, runs, self.vmax, self.imax, b.tuning)
-        written = self.out is not None and design.high_fidelity is not None
+        if b.name == "rigid" and self.rigid_from_slew and not reuse:
+            design = Design(b.name, b.signal, None, None, {}, b.tuning)
+        else:
+            runs = {"same": known.get("same") or verify(scene, b.signal, T, theta_T, compiled=self.compiled),
+                    "high_fidelity": known.get("high_fidelity") or verify(self.hifi, b.signal, T, theta_T)}
+            design = _design(b.name, b.signal, runs, self.vmax, self.imax, b.tuning)
+        written = self.out is not None and design.same is not None
         if written:
             write_design(self.out, b.name, b.signal, {"model": design.same, "high-fidelity": design.high_fidelity},
                          T, theta_T, input_column(scene))
@@ -281,11 +288,8 @@ class _BaselineWork:
     def checks(self, done: list) -> BaselineChecks:
         by_name = {b.name: result for b, result in zip(self.items, done)}
         designs = {name: by_name[name][0] for name in self.shaped}
-        curve = None
-        if self.points:
-            curve = insensitivity_curve(self.scene, {name: by_name[name][1] for name in self.shaped},
-                                        designs["rigid"].same.metrics.residual_amplitude, self.band, self.points)
-        return BaselineChecks(designs, curve, self.out, tuple(n for n in self.shaped if by_name[n][2]))
+        residual = {name: by_name[name][1] for name in self.shaped} if self.points else None
+        return BaselineChecks(designs, residual, self.out, tuple(n for n in self.shaped if by_name[n][2]))
 
 
 def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: SlewResult,
@@ -300,8 +304,7 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     own = None
     if insensitivity_points and not scene.model.rigid:
         log.info("insensitivity: the optimal design")
-        own = insensitivity(scene, {"optimal": result.signal}, T, theta_T, result.rigid_residual["same"], band,
-                            insensitivity_points)
+        own = insensitivity_residual(scene, result.signal, T, theta_T, band, insensitivity_points)
     if isinstance(checked, BegunBaselines):
         checked = checked.result()
     if checked is None:
@@ -310,16 +313,27 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     designs = {**checked.designs,
                "optimal": Design("optimal", result.signal, v["same"], v["high_fidelity"], result.verdicts, {})}
     rigid = designs.get("rigid")
-    if rigid is not None and rigid.high_fidelity is None:      # left to here (check_baselines)
-        known = result.rigid_verification if _same_signal(result.rigid_signal, rigid.signal) else {}
-        runs = {"same": rigid.same, "high_fidelity": known.get("high_fidelity")
-                or verify(high_fidelity(scene), rigid.signal, T, theta_T)}
-        designs["rigid"] = _design("rigid", rigid.signal, runs, vmax, imax, rigid.tuning)
-    curve = checked.curve
-    if curve is not None:
-        curve = dataclasses.replace(curve, residual={**curve.residual, **own.residual})
+    if rigid is not None and rigid.same is None:      # left to here (check_baselines)
+        runs = slew_rigid_runs(result, rigid.signal) or {
+            "model": verify(scene, rigid.signal, T, theta_T),
+            "high-fidelity": verify(high_fidelity(scene), rigid.signal, T, theta_T)}
+        designs["rigid"] = _design("rigid", rigid.signal, {"same": runs["model"], "high_fidelity":
+                                                           runs["high-fidelity"]}, vmax, imax, rigid.tuning)
+    curve = None
+    if checked.residual is not None:
+        curve = insensitivity_curve(scene, {**checked.residual, "optimal": own},
+                                    designs["rigid"].same.metrics.residual_amplitude, band, insensitivity_points)
     return Comparison(scene, high_fidelity(scene), theta_T, T, vmax, imax, designs, result, curve, checked.out,
                       checked.written)
+
+
+def slew_rigid_runs(result: SlewResult, signal: DriveSignal) -> dict | None:
+    """The optimal slew's own verifications of the rigid design, as ``write_design``'s ``runs``, when that design
+    is ``signal`` (the baselines' rigid design) and was verified on both scenes; else None."""
+    known = result.rigid_verification if _same_signal(result.rigid_signal, signal) else {}
+    if known.get("same") is None or known.get("high_fidelity") is None:
+        return None
+    return {"model": known["same"], "high-fidelity": known["high_fidelity"]}
 
 
 def _design(name: str, signal: DriveSignal, runs: dict, vmax, imax, tuning: dict) -> Design:

@@ -39,8 +39,11 @@ def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
             assert key in entry
         assert (tmp_path / f"{name}_trajectory_hifi.csv").is_file() and set(entry["verdict"]) == {"same",
                                                                                                  "high_fidelity"}
-    # the rigid design's high-fidelity check is the optimal slew's own (the baselines' forked check skips it)
+    # the rigid design's checks are the optimal slew's own (the baselines' forked jobs skip them), and so is the
+    # insensitivity curve's yardstick
     assert summary["rigid"]["high_fidelity_residual_amplitude"] == summary["optimal"]["rigid_residual"]["high_fidelity"]
+    assert summary["rigid"]["residual_amplitude"] == summary["optimal"]["rigid_residual"]["same"]
+    assert summary["insensitivity"]["yardstick"] == summary["rigid"]["residual_amplitude"]
     assert summary["zvd"]["shaper_frequency_hz"] > 0 and summary["zvd"]["shaper_damping"] > 0
     assert summary["optimal"]["solver"] in ("fatrop", "ipopt") and summary["optimal"]["within_limits"]
     assert summary["optimal"]["verified"]
