@@ -179,8 +179,8 @@ def robust_band(scene: Scene, robust: dict | None) -> dict[str, tuple[float, flo
 def sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[Scene]:
     """The nominal scene first; then, along each field of the ``band`` ({field: (lo, hi)}, see ``robust_band``),
     ``robust_points`` evenly spaced values from lo to hi (the other fields nominal; a value equal to the nominal
-    is skipped); then, for two or more fields, the corners of the band. The samples thus grow with the number of
-    fields, not as a grid.
+    is skipped); then, for two or more fields, the corners of the band and the points of ``frequency_fill``. The
+    samples thus grow with the number of fields, not as a grid.
 
     Sparser samples left the band between them unprotected (em-Ke0.2, EI +-10 %, worst residual against ZVD's
     at the same EI): {0.9, 1, 1.1} left 0.80 mm at EI x 0.95 (15 x ZVD); steps of 5 % left 40 um at x 0.925
@@ -192,11 +192,46 @@ def sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[Sc
         out += [scene.replace(name, float(v)) for v in np.linspace(lo, hi, robust_points(scene, name, lo, hi))
                 if not math.isclose(v, nominal, rel_tol=1e-12, abs_tol=0.0)]
     if len(band) > 1:
-        for corner in itertools.product(*[[(n, lo), (n, hi)] for n, (lo, hi) in band.items()]):
-            s = scene
-            for name, value in corner:
-                s = s.replace(name, value)
-            out.append(s)
+        out += [_at(scene, dict(corner)) for corner in itertools.product(*[[(n, lo), (n, hi)]
+                                                                          for n, (lo, hi) in band.items()])]
+        out += frequency_fill(scene, band, out)
+    return out
+
+
+def _at(scene: Scene, values: dict[str, float]) -> Scene:
+    for name, value in values.items():
+        scene = scene.replace(name, float(value))
+    return scene
+
+
+def _first_frequency(scene: Scene) -> float:
+    return float(drive_modes(build_model(scene)).natural_frequency_hz[0]) if not scene.model.rigid else 0.0
+
+
+def frequency_fill(scene: Scene, band: dict[str, tuple[float, float]], samples: list[Scene]) -> list[Scene]:
+    """Interior samples of a band of several fields where the others leave the first drive-connected frequency
+    uncovered: the axes and corners reach f1 values the band spans only at its corners (em-Ke0.2, EI +-20 %,
+    payload.mass 0..0.1 kg, root.K_e +-30 %: f1 x 0.75..1.22, with no sample between x 0.77 and x 0.86, where the
+    worst of 200 random points was). Wherever two samples' f1 differ by more than ROBUST_FREQUENCY_STEP
+    (relative), points are added on the diagonal from the band's lowest-f1 corner to its highest (through the
+    interior) at evenly spaced log f1 in the gap. [] for a rigid model (f1 undefined) or a band without gaps."""
+    if scene.model.rigid:
+        return []
+    corners = [dict(c) for c in itertools.product(*[[(n, lo), (n, hi)] for n, (lo, hi) in band.items()])]
+    f_corner = [_first_frequency(_at(scene, c)) for c in corners]
+    lo, hi = corners[int(np.argmin(f_corner))], corners[int(np.argmax(f_corner))]
+    s = np.linspace(0.0, 1.0, ROBUST_POINTS)     # f1 is smooth along it: 9 points place the fill to ~0.1 % of f1
+    diagonal = [{n: lo[n] + x * (hi[n] - lo[n]) for n in band} for x in s]
+    log_f = np.log([_first_frequency(_at(scene, d)) for d in diagonal])
+    if np.any(np.diff(log_f) <= 0):          # not monotone along the diagonal: no interpolation to trust
+        return []
+    covered = np.sort(np.log([_first_frequency(x) for x in samples]))
+    out = []
+    for a, b in zip(covered[:-1], covered[1:]):
+        n = math.ceil((b - a) / ROBUST_FREQUENCY_STEP - 1e-9) - 1
+        for target in a + (b - a) * np.arange(1, n + 1) / (n + 1) if n > 0 else ():
+            x = float(np.interp(target, log_f, s))
+            out.append(_at(scene, {k: lo[k] + x * (hi[k] - lo[k]) for k in band}))
     return out
 
 

@@ -107,3 +107,26 @@ def test_refusals_name_the_field_in_one_line(scene, text, reason):
     shown = text if text.strip() else repr(text)
     assert message.startswith(f"--robust = {shown}: ") and reason in message, message
     assert "\n" not in message
+
+
+@pytest.mark.slow
+def test_samples_of_several_fields_leave_no_gap_in_the_first_frequency():
+    """Axes and corners of EI +-20 %, payload.mass 0..0.1 kg, root.K_e +-30 % leave f1 between x 0.77 and x 0.86
+    unsampled (measured: the worst of 200 random points of the old sampling sat there); with the interior fill
+    (``ocp.slew_setup.frequency_fill``) neighbouring samples differ by at most 1.1 x ROBUST_FREQUENCY_STEP in f1
+    (the fill is placed by interpolation on 9 diagonal points: 1.32 % measured against 1.25 %), every sample lies
+    in the band, and the nominal comes first. f1 from ``drive_modes``, computed here again for every sample."""
+    import numpy as np
+
+    from model.analysis import drive_modes
+    from model.dynamics import build_model
+    from ocp.slew_setup import ROBUST_FREQUENCY_STEP, robust_band, sample_scenes
+    band = robust_band(KE, {"arm.EI": 0.2, "payload.mass": 0.1, "root.K_e": 0.3})
+    samples = sample_scenes(KE, band)
+    assert samples[0] is KE
+    for s in samples:
+        for name, (lo, hi) in band.items():
+            value = getattr(getattr(s, name.partition(".")[0]), name.partition(".")[2])
+            assert lo - 1e-12 <= value <= hi + 1e-12, (name, value)
+    f1 = np.sort([drive_modes(build_model(s)).natural_frequency_hz[0] for s in samples])
+    assert np.max(np.diff(np.log(f1))) <= 1.1 * ROBUST_FREQUENCY_STEP
