@@ -8,6 +8,7 @@ processes load the cached library. The cache folder is ``$FLEXARM_CACHE`` or ``~
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import functools
 import hashlib
@@ -98,12 +99,34 @@ def _compiled(fns: tuple[ca.Function, ...], flags: tuple[str, ...], folder: str)
     return tuple(ca.external(fn.name(), str(library)) for fn in fns)
 
 
+class NotCached(FlexarmError):
+    """A library that ``cached_only`` forbids to build."""
+
+
+_CACHED_ONLY = False
+
+
+@contextlib.contextmanager
+def cached_only():
+    """Within: loading a compiled Function whose library is not cached raises NotCached instead of compiling it.
+    ``flexarm slew`` so loads, before it forks, what its checks need when it is all cached: every forked process
+    inherits it (~0.3 s a process of hashing and loading otherwise) and a fresh machine compiles in a fork."""
+    global _CACHED_ONLY
+    before, _CACHED_ONLY = _CACHED_ONLY, True
+    try:
+        yield
+    finally:
+        _CACHED_ONLY = before
+
+
 def _ensure(fns: tuple[ca.Function, ...], flags: tuple[str, ...], library: Path) -> None:
     """Build ``library`` unless it is cached, one process at a time: the others wait for it (an exclusive lock on
     ``<library>.lock``) rather than compile it too (the forked jobs of ``flexarm slew`` ask for the same libraries
     at once on a fresh machine, where a second compile of the same code only slows the first)."""
     if library.exists():
         return
+    if _CACHED_ONLY:
+        raise NotCached(f"{library.name} is not cached")
     library.parent.mkdir(parents=True, exist_ok=True)
     with open(library.with_suffix(".lock"), "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)            # released when the file is closed

@@ -22,6 +22,7 @@ import numpy as np
 
 from model.analysis import describe
 from model.dynamics import build_model
+from model.compiled import NotCached, cached_only
 from model.errors import FlexarmError, InputError
 from model.scene import DEFAULT_SCENE, load_scene, preset_names
 from model.fidelity import resolve_fidelity
@@ -205,9 +206,7 @@ def _cmd_slew(args) -> int:
             checked = BegunBaselines(scene, theta_T, args.time, vmax, imax, args.insensitivity_points,
                                      insensitivity_band(robust_band(scene, args.robust)), rigid_from_slew=True,
                                      out=Path(args.out))
-        # a fresh machine compiles the checks' code beside the solve, each library once (nothing to do once cached)
-        compiling = Forked(lambda: (compile_ahead(hifi), args.insensitivity_points and not scene.model.rigid
-                                    and compile_band_ahead(scene, args.insensitivity_points)))
+        compiling = _checks_code(scene, hifi, args.insensitivity_points)
         if args.minimum_time:
             result = verified_minimum_time(scene, theta_T, vmax, imax, robust=args.robust,
                                            residual_max=args.residual_max, K=args.K,
@@ -228,7 +227,8 @@ def _cmd_slew(args) -> int:
                              input_column(scene))
                 written += ("rigid",)
         comparison = compare_slews(scene, theta_T, result.T, vmax, imax, result, args.insensitivity_points, checked)
-        compiling.result()
+        if compiling is not None:
+            compiling.result()
     except BaseException:
         for job in (checked, compiling):
             if job is not None:
@@ -243,6 +243,22 @@ def _cmd_slew(args) -> int:
     if not result.verified:
         raise FlexarmError(f"the optimal design failed its verdict: {result.verdict_failure}")
     return 0
+
+
+def _checks_code(scene, hifi, points: int) -> Forked | None:
+    """The compiled code of the slew's checks (the high-fidelity model ``hifi``'s, the insensitivity curve's of
+    ``points``), loaded here when all of it is cached, so that every forked check inherits it (None); else compiled
+    in a forked process beside the solve, each library once (a fresh machine; ``result()`` waits for it)."""
+    def load():
+        compile_ahead(hifi)
+        if points and not scene.model.rigid:
+            compile_band_ahead(scene, points)
+    try:
+        with cached_only():
+            load()
+        return None
+    except NotCached:
+        return Forked(load)
 
 
 def _cmd_study(args) -> int:

@@ -147,3 +147,20 @@ def test_compile_ahead_compiles_what_simulate_then_loads(small_model, monkeypatc
         raise AssertionError("simulate compiled a library that compile_ahead did not")
     monkeypatch.setattr(sys.modules["model.compiled"], "_build", no_build)
     assert simulate(small_model, DriveSignal([0.0, 0.5, 1.0], [0.0, 2.0, 0.0]), 2.0, compiled=True).success
+
+
+@pytest.mark.skipif(compiler() is None, reason="no C compiler")
+def test_cached_only_loads_a_cached_library_and_refuses_to_compile_one(small_model, tmp_path):
+    """Within ``cached_only`` an uncached library raises NotCached and nothing is built; a cached one loads."""
+    from model.compiled import NotCached, cached_only, compiled_alone
+    with cached_only():
+        with pytest.raises(NotCached):
+            compiled_alone(small_model.ode)
+    assert not list(tmp_path.rglob("*.so"))
+    compiled_alone(small_model.ode)
+    with cached_only():
+        assert compiled_alone(small_model.ode).name() == small_model.ode.name()
+    with pytest.raises(NotCached):                      # the flag is the context's, restored after an error too
+        with cached_only():
+            compiled(small_model.ode)
+    compiled(small_model.ode)
