@@ -437,15 +437,17 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
 
     lo = times["rigid_bound"]
     hi = times.get("ei_shaped_bang_bang", lo * 1.25)
-    # one mesh for every T (the one resolving the band at the bracket's first upper end; shorter slews are resolved
-    # finer): every solve is then the same NLP, built once, its point blocks compiled where a compiler is
+    # one mesh, optimisation scene and set of samples for every T (those of the bracket's first upper end; shorter
+    # slews are resolved finer): every solve is then the same NLP, built once, its point blocks compiled where a
+    # compiler is
     K, degree, _ = _mesh(scene, hi, opts["K"], opts["degree"], opts["scheme"], True, MAX_K)
     compiled = compiler() is not None if opts["compiled"] == "auto" else opts["compiled"]
+    base = _prepare(scene, SlewRequest(hi, theta_T, vmax, imax), band, K, electrical=opts.get("electrical", "auto"),
+                    scheme=opts["scheme"], hold="linear", worst_case=True, compiled=compiled, weights=None,
+                    solver=opts["solver"], solver_options=None, time_cap=None, raise_infeasible=False)
 
     def attempt(T: float) -> bool:
-        slew = _prepare(scene, SlewRequest(T, theta_T, vmax, imax), band, K, electrical=opts.get("electrical", "auto"),
-                        scheme=opts["scheme"], hold="linear", worst_case=True, compiled=compiled, weights=None,
-                        solver=opts["solver"], solver_options=None, time_cap=None, raise_infeasible=False)
+        slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
         start = accepted[min(accepted, key=lambda t: abs(t - T))][1].solution if accepted else None
         try:
             done = _refined_solve(slew, [(K, degree)], False, MAX_K, start=start)
