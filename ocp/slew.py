@@ -78,13 +78,14 @@ the optimum carry content at the modes' frequencies). em-Ke0.2 in 2.2 s: 0.02 / 
 0.86 / 1.06 %; jsv-3m 30 deg in 2 s: -> 0.28 / 1.0 %, 0.41 / 1.1 %, 2.4 / 3.2 %.
 scripts/bench_presets_vs_baselines.py measures every preset against the baselines."""
 ROBUST_WEIGHTS = {"smooth": 1e-9, "kink": 1e-10}
-"""A robust slew's slope and kink weights (over DEFAULT_WEIGHTS): its worst sample's residual energy is 10-1000 x
-a nominal optimum's, and at DEFAULT_WEIGHTS' 1e-6 / 1e-7 the smoothness terms, not the band, set it. Worst
-residual over the band on the scene (41 points) / the high-fidelity scene (5 points), smooth weight 1e-6 (the
-default), 1e-8, 1e-9, 1e-10 (kink weight smooth / 10): em-Ke0.2, pi/4 at 24 V / 10 A, EI +-10 %, K = 160: 2.0 s
-107 um (scene) -> -, 6.1 um, -; 1.84 s -> 225 / 239, 85 / 144, 54 / 105 um; EI x 0.64..1.44 in 2.2 s (K = 90)
-97 / 91 um -> 39 / 32, 33 / 35 um; jsv-3m, pi/6 in 2 s, EI +-20 % (K = 60) 490 / 480 um -> 168 / 158, 33 / 30 um.
-(/tmp experiments, 2026-12-22; ``scripts/bench_robust_targets.py`` measures the targets with the defaults.)"""
+"""A robust slew's slope and kink weights (over DEFAULT_WEIGHTS): one input cannot bring every sample as close to
+rest as a nominal optimum brings one arm, and at DEFAULT_WEIGHTS' 1e-6 / 1e-7 the smoothness terms, not the band,
+set its worst residual. Worst
+residual over the band on the scene (41 points) / the high-fidelity scene (5 points), default weights -> these:
+em-Ke0.2, pi/4 in 2.2 s at 24 V / 10 A, EI x 0.64..1.44, robust default mesh: 97 / 91 um -> 33 / 34 um; jsv-3m,
+pi/6 in 2 s, EI +-20 %: 491 / 479 um -> 33 / 30 um (``scripts/bench_robust_targets.py``, BENCHMARKS.md); at the
+minimum time's edge, em-Ke0.2 EI +-10 % in 1.84 s on K = 160, see ``scripts/bench_robust_weights.py``. The nominal
+slews keep DEFAULT_WEIGHTS, whose kink term keeps the modes the model does not know unexcited."""
 
 
 
