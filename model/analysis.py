@@ -78,6 +78,41 @@ def drive_modes(model: Model, p=None) -> DriveModes:
                       model.scene.drive.kind)
 
 
+def rest_linearization(model: Model, output: str, p=None) -> tuple[np.ndarray, np.ndarray]:
+    """(A (nx, nx), c (nx,)): ``model.ode``'s Jacobian and the gradient of output ``output`` in the state, both at
+    ``model.rest_state()`` with input u = 0 (the arm after a slew, as ``drive_modes`` says), parameters ``p``."""
+    p = model.p if p is None else p
+    x0, u0 = model.rest_state(), np.zeros(model.nu)
+    A = np.array(model.ode.factory("ode_jac_x", ["x", "u", "p"], ["jac:xdot:x"])(x0, u0, p))
+    C = np.array(model.output.factory("output_jac_x", ["x", "u", "p"], ["jac:y:x"])(x0, u0, p))
+    return A, C[model.output_index(output)]
+
+
+def residual_gramian(model: Model, horizon: float, output: str = "tip_deflection", p=None) -> np.ndarray:
+    """Q (nx, nx), symmetric: x' Q x = int_0^horizon y(t)^2 dt [(output unit)^2 s], y = ``output`` (the tip
+    deflection [m]) of the free response from state x of the model linearised at rest with u = 0
+    (``rest_linearization``). After a slew ending in state x(T), with horizon T, this is the squared L2 norm of
+    the residual a verification measures over [T, 2T], to first order in x(T).
+
+    Van Loan's block exponential on a step small enough for it (h |A| <= 1: the electrical pole makes A stiff,
+    and the block holds -A'), then doubled up to the horizon: Q(2h) = Q(h) + e^{A'h} Q(h) e^{Ah}. Exact to
+    round-off for any A (integrators, the electrical pole), horizon >= 0."""
+    if not (math.isfinite(horizon) and horizon >= 0.0):
+        raise ValueError(f"horizon = {horizon!r}: must be finite and >= 0")
+    A, c = rest_linearization(model, output, p)
+    n = A.shape[0]
+    doublings = max(0, math.ceil(math.log2(max(horizon * np.linalg.norm(A, 1), 1.0))))
+    h = horizon / 2.0 ** doublings
+    block = np.zeros((2 * n, 2 * n))
+    block[:n, :n], block[:n, n:], block[n:, n:] = -A.T, np.outer(c, c), A
+    F = scipy.linalg.expm(block * h)
+    Phi, Q = F[n:, n:], F[n:, n:].T @ F[:n, n:]
+    for _ in range(doublings):
+        Q = Q + Phi.T @ Q @ Phi
+        Phi = Phi @ Phi
+    return (Q + Q.T) / 2.0
+
+
 def describe(scene: Scene) -> dict:
     """The resolved scene and its derived figures (the ``flexarm show --json`` object)."""
     out = {"scene": scene_to_dict(scene), "name": scene.name, "level": scene.model.level,

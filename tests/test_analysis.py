@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from model.analysis import coupled_frequencies, drive_modes, hub_locked_frequencies
+from model.analysis import coupled_frequencies, drive_modes, hub_locked_frequencies, residual_gramian
 from model.dynamics import build_model
 from model.scene import load_scene
 
@@ -114,3 +114,35 @@ def test_lab_link_rings_near_3_5_hz_heavily_damped():
     assert 0.25 < modes.damping_ratio[0] < 0.3                               # measured 0.2736: "heavily damped"
     # the higher modes barely feel the motor: within 0.2 % of the free-hub ones
     np.testing.assert_allclose(modes.frequency_hz[1:], coupled_frequencies(model)[1:] / (2 * math.pi), rtol=2e-3)
+
+
+@pytest.mark.parametrize("name", ["em-Ke0.2", "jsv-3m"])
+def test_residual_gramian_is_the_squared_residual_of_the_free_arm(name):
+    """x' Q x against the simulated free response of the nonlinear model (u = 0) from a small state x: the
+    integral of the tip deflection squared over the horizon by Simpson's rule on a 0.1 ms grid. em-Ke0.2 holds a
+    stiff electrical pole (|A| ~ 1e6 /s), jsv-3m a free hub (a double integrator). The state is ~1e-6 of the arm,
+    so the nonlinear terms are ~1e-6 relative and the integrator (rtol 1e-10) and Simpson (~1e-9 for the
+    ~50 Hz third mode on 0.1 ms steps) stay below 1e-6: rtol 1e-5."""
+    import scipy.integrate
+
+    from model.simulate import DriveSignal, simulate
+
+    model = build_model(load_scene(name))
+    horizon = 2.0
+    Q = residual_gramian(model, horizon)
+    np.testing.assert_allclose(Q, Q.T, rtol=0, atol=1e-14 * np.abs(Q).max())
+    x0 = np.random.default_rng(1).normal(size=model.nx) * 1e-6
+    x0[model.index("theta")] = 0.3                          # the hub angle is cyclic: it must not count
+    t = np.linspace(0.0, horizon, 20001)
+    zero = DriveSignal(np.array([0.0, horizon]), np.zeros((2, model.nu)), names=model.input_names)
+    traj = simulate(model, zero, horizon, t_out=t, x0=x0, rtol=1e-10, atol=1e-16)
+    assert traj.success
+    expected = scipy.integrate.simpson(traj["tip_deflection"] ** 2, x=t)
+    assert float(x0 @ Q @ x0) == pytest.approx(expected, rel=1e-5)
+
+
+def test_residual_gramian_of_a_zero_horizon_or_a_bad_one():
+    model = build_model(load_scene("em-Ke0.2"))
+    np.testing.assert_array_equal(residual_gramian(model, 0.0), 0.0)
+    with pytest.raises(ValueError, match="horizon"):
+        residual_gramian(model, float("nan"))
