@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.analysis import drive_modes
+from model.analysis import drive_modes, residual_gramian
 from model.dynamics import build_model
 from model.errors import FlexarmError, InputError
 from model.scene import Scene
@@ -52,18 +52,6 @@ class RigidReference:
     xc: np.ndarray
     u: np.ndarray
     E_rigid_T: list
-
-
-def energy_weights(models) -> np.ndarray:
-    """Each sample's weight in a robust slew's objective (S,): (f_1 / f_1,s)^2, f_1,s the first drive-connected
-    natural frequency of sample s (``model.analysis.drive_modes``) and f_1 the first sample's (the nominal's).
-    A mode's energy is 1/2 m omega^2 A^2, so the weighted energies compare squared amplitudes, which the band's
-    residual check judges: the worst unweighted energy let the amplitude grow toward the soft end of a wide EI
-    band (BENCHMARKS.md, "Robust slews"). All 1 for one sample or a rigid arm."""
-    if len(models) == 1 or models[0].n_modes == 0:
-        return np.ones(len(models))
-    f = np.array([drive_modes(m).natural_frequency_hz[0] for m in models])
-    return (f[0] / f) ** 2
 
 
 def rigid_reference(models, request: SlewRequest, mesh) -> RigidReference:
@@ -114,8 +102,19 @@ def rigid_reference(models, request: SlewRequest, mesh) -> RigidReference:
         u[-1] = 0.0
     else:
         u = design.signal((t_k[:-1] + t_k[1:]) / 2)[:, 0] / u_scale
-    return RigidReference(Scaling(xscale, u_scale, i_scale, E_ref, energy_weights(models)), xk, xc, u,
+    return RigidReference(Scaling(xscale, u_scale, i_scale, E_ref, residual_forms(models, trajs[0], T)), xk, xc, u,
                           [float(np.interp(T, tr_.t, e)) for tr_, e in zip(trajs, E)])
+
+
+def residual_forms(models, rigid, T: float) -> np.ndarray | None:
+    """F_s / R_ref (S, nx, nx) of a robust slew's samples (``ocp.transcription``'s module docstring): each sample's
+    ``residual_gramian`` over the horizon T, over R_ref = 1/2 y_peak^2 T, y_peak [m] the peak tip deflection of
+    ``rigid`` (the rigid design's Trajectory on the nominal). None for one sample or a rigid arm."""
+    if len(models) == 1 or models[0].n_modes == 0:
+        return None
+    y_peak = float(np.max(np.abs(rigid["tip_deflection"])))
+    R_ref = 0.5 * max(y_peak, 1e-12) ** 2 * T
+    return np.stack([residual_gramian(m, T) for m in models]) / R_ref
 
 
 def guess_from_solution(tr, prev: CollocationSolution, scaling: Scaling, T: float) -> np.ndarray:

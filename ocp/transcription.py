@@ -35,8 +35,16 @@ current 0, input 0 for the linear hold) are bounds on z_0 and z_K; where the hub
 terminal equality on the input's exact integral (``Transcription._rest_row``, carried as a stage state), so the
 re-simulated hub rests at theta_T whatever the transcription's error.
 
-Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T; every other
-sample counts its whole mechanical energy at T (the hub's motion included) in place of the vibration energy.
+Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T. Each sample of a
+flexible arm counts its residual in place of the vibration energy: x_s(T)' F_s x_s(T), F_s the squared L2 norm
+of the tip deflection over [T, 2T] of the sample linearised at rest (``model.analysis.residual_gramian``, the
+window a verification measures) over R_ref = 1/2 y_peak^2 T, y_peak the rigid design's peak tip deflection on
+the nominal (so a residual of amplitude a counts ~ (a / y_peak)^2, as E(T) / E_ref does). The hub may still move
+at T on a sample of another inertia and brake through the motor afterwards; the residual counts what that
+braking excites, and no more. The whole mechanical energy at T it replaced counted the hub's motion as if it
+were vibration: the worst-case optimum then traded the nominal's residual against the heavy samples' hub
+motion (em-Ke0.2 in 2.2 s, payload.mass 0..0.1 kg: 22 % of the rigid residual at the nominal, BENCHMARKS.md).
+A rigid arm's samples count the whole mechanical energy at T (the nominal: its vibration energy, zero).
 Rest bounds on every sample would be near-duplicate rows (the samples' hub angles answer the input almost
 identically), and that degenerate NLP failed (em-Ke0.2, EI +-10 %, K = 60: fatrop failed, Ipopt
 Error_In_Step_Computation after 336 iterations).
@@ -46,9 +54,9 @@ point and at every knot, optionally theta_dot and tip deflection there.
 
 Objective (dimensionless, documented weights)::
 
-    w_vib * E(T) / E_ref          vibration_energy output at T (U + 1/2 q_dot' M_qq q_dot) [J] over E_ref [J],
-                                   each sample's weighted (``Scaling.E_weights``), mean over samples, or the
-                                   worst one via an epigraph variable
+    w_vib * E(T) / E_ref          vibration_energy output at T (U + 1/2 q_dot' M_qq q_dot) [J] over E_ref [J]
+                                   (robust: each sample's residual, above), mean over samples, or the worst one
+                                   via an epigraph variable
   + w_smooth * int_0^1 (du~/dtau)^2 dtau     (linear hold: sum s~_k^2 / h; zoh: sum of squared jumps / h)
   + w_kink * int_0^1 (d^2u~/dtau^2)^2 dtau  (sum over the knots of (s~_k - s~_{k-1})^2 / h^3, the kinks from
                                               rest at 0 and to the zero input after T included; zoh: of the
@@ -138,14 +146,15 @@ class SlewRequest:
 @dataclass(frozen=True, eq=False)
 class Scaling:
     """x = xscale x~ (xscale (nx,), SI units of each state), input = u_scale u~ [V or N m], the current rows in
-    units of i_scale [A], the vibration energy in units of E_ref [J] (see the module docstring), sample s's
-    energy weighted by E_weights[s] in the objective (None: 1 each; ``ocp.slew_setup.energy_weights``)."""
+    units of i_scale [A], the vibration energy in units of E_ref [J] (see the module docstring); a robust slew of a
+    flexible arm's ``residual_forms`` (S, nx, nx): F_s / R_ref of every sample (module docstring) in SI state
+    units, None where the objective has none (one sample, a rigid arm)."""
 
     xscale: np.ndarray
     u_scale: float
     i_scale: float
     E_ref: float
-    E_weights: np.ndarray | None = None
+    residual_forms: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -203,6 +212,7 @@ class Transcription:
         self.state_names = m0.state_names
         self.nx, self.S = m0.nx, len(models)
         self.np = m0.p.size
+        self.counts_residuals = self.S > 1 and m0.n_modes > 0     # the robust objective (module docstring)
         self.voltage = m0.scene.drive.kind == "voltage"
         self.has_current_state = "current" in self.state_names
         self.K, self.d = opts.K, opts.degree
@@ -211,7 +221,7 @@ class Transcription:
         # the interval h = 1/K is a parameter, so that the stage code does not depend on K
         self.layout = ParameterLayout.of(
             [("T", 1), ("theta_T", 1), *[(f"p{s}", self.np) for s in range(self.S)], ("xscale", self.nx)]
-            + [("E_weights", self.S)]
+            + ([("residual_forms", self.S * self.nx ** 2)] if self.counts_residuals else [])
             + [(name, 1) for name in ("u_scale", "i_scale", "E_ref", "w_vib", "w_smooth", "w_copper", "w_time",
                                       "w_kink", "tip_scale", "thd_scale", "h", "objective_scale")])
         self.n_par = self.layout.size
@@ -303,27 +313,30 @@ class Transcription:
         L_own = f_scale * (par["w_smooth"] * smooth + par["w_kink"] * kink)
         self._stage_expressions = ([z, w, zn, P], [ca.vertcat(*[e for e, _, _ in rows]), L_own + L_points])
         self.blocks = self._blocks(z, w, zn, P, rows, rest, L_own, instances)
-        # terminal: vibration energy of every sample
+        # terminal: the vibration energy, or every robust sample's residual (module docstring)
         E = []
         for s, m in enumerate(self.models):
             xK = xs * z[s * nx:(s + 1) * nx]
-            measure = "vibration_energy" if s == 0 else "energy"
-            E.append(m.output(xK, ca.SX(np.zeros(m.nu)), ps[s])[m.output_index(measure)] / par["E_ref"])
-        weighted = [par["E_weights"][s] * e for s, e in enumerate(E)]
+            if self.counts_residuals:
+                F = ca.reshape(par["residual_forms"][s * nx * nx:(s + 1) * nx * nx], nx, nx)
+                E.append(ca.bilin(F, xK, xK))
+            else:
+                measure = "vibration_energy" if s == 0 else "energy"
+                E.append(m.output(xK, ca.SX(np.zeros(m.nu)), ps[s])[m.output_index(measure)] / par["E_ref"])
         # a rigid arm has no flexible momentum: its rest angle is theta(T) already (the row would duplicate it)
         term_rows = [] if self.models[0].n_modes == 0 else [(self._rest_row(z, T_eff, theta_T, ps[0], xs, us), EQ)]
         if self.i_eta is not None:
-            term_rows += [(z[self.i_eta] - e, NONNEG) for e in weighted]
+            term_rows += [(z[self.i_eta] - e, NONNEG) for e in E]
             LK = par["w_vib"] * z[self.i_eta]
         else:
-            LK = par["w_vib"] * sum(weighted) / S
+            LK = par["w_vib"] * sum(E) / S
         # the last kink: to the zero input after T (linear: u_K = 0 is a bound; zoh: the jump from u_{K-1} to 0)
         du_after = 0.0 if o.hold == "linear" else -z[self.i_u]
         LK = LK + par["w_kink"] * (du_after - z[self.i_du]) ** 2 / h ** 3
         if o.free_time:
             LK = LK + par["w_time"] * z[self.i_T]
         gK, self.term_kinds = _rows(term_rows)
-        self.terminal = ca.Function("terminal", [z, P], [gK, f_scale * LK, ca.vertcat(*E) * par["E_ref"]], ["z", "P"],
+        self.terminal = ca.Function("terminal", [z, P], [gK, f_scale * LK, ca.vertcat(*E)], ["z", "P"],
                                     ["g", "L", "E"], {"cse": True})
         # the NLP, stage by stage, with stage-wise (optionally compiled) derivatives
         K = self.K
@@ -397,10 +410,14 @@ class Transcription:
         """P (n_par,) of one request; ``ps`` one parameter vector per sample, ``weights`` as in the module
         docstring (missing ones: vib 1, smooth 1e-3, copper 0, time 1, kink 0)."""
         w = {"vib": 1.0, "smooth": 1e-3, "copper": 0.0, "time": 1.0, "kink": 0.0, **(weights or {})}
-        return self.layout.pack(
+        forms = {}
+        if self.counts_residuals:
+            if scaling.residual_forms is None or np.shape(scaling.residual_forms) != (self.S, self.nx, self.nx):
+                raise ValueError(f"scaling.residual_forms: {self.S} sample(s) need shape {(self.S, self.nx, self.nx)}")
+            forms["residual_forms"] = np.asarray(scaling.residual_forms, float).transpose(0, 2, 1).ravel()
+        return self.layout.pack(**forms,
             T=request.T, theta_T=request.theta_T, **{f"p{s}": np.asarray(p, float) for s, p in enumerate(ps)},
             xscale=scaling.xscale, u_scale=scaling.u_scale, i_scale=scaling.i_scale, E_ref=scaling.E_ref,
-            E_weights=np.ones(self.S) if scaling.E_weights is None else np.asarray(scaling.E_weights, float),
             **{f"w_{k}": w[k] for k in ("vib", "smooth", "copper", "time", "kink")},
             tip_scale=request.tip_scale, thd_scale=request.thd_scale, h=self.h, objective_scale=self.objective_scale)
 
