@@ -198,16 +198,19 @@ def _result(slew: _Slew, done: _Refined, notes: list[str], verify_result: bool =
     return verify_slew(res) if verify_result else res
 
 
-def _resolver(slew: _Slew, max_K: int):
+def _resolver(slew: _Slew, max_K: int, finish=None):
     """``resolve(nlp_imax, previous result)`` for ``_within_current_limit``: the slew solved again on the previous
-    result's mesh with the NLP's current bound at nlp_imax [A], warm-started from it, and verified."""
+    result's mesh with the NLP's current bound at nlp_imax [A], warm-started from it, and verified (``finish(slew,
+    done)``: ``_result``'s full verification by default)."""
+    finish = finish or (lambda tight, done: _result(tight, done, []))
+
     def resolve(nlp_imax: float, prev: SlewResult) -> SlewResult:
         tight = dataclasses.replace(slew, request=dataclasses.replace(slew.request, imax=nlp_imax))
         again = _refined_solve(tight, [(prev.K, prev.degree)], False, max_K, start=prev.collocation)
         done = dataclasses.replace(again, history=prev.refinements + again.history, notes=[prev.note] * bool(prev.note),
                                    total_solve_time_s=prev.total_solve_time_s + again.total_solve_time_s,
                                    mesh_resolved=prev.mesh_resolved)
-        return dataclasses.replace(_result(tight, done, []), imax=slew.request.imax)
+        return dataclasses.replace(finish(tight, done), imax=slew.request.imax)
     return resolve
 
 
@@ -418,12 +421,15 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
     time] (1.25 x the bound on a rigid model; the upper end widened up to MINIMUM_TIME_WIDENINGS times until
     acceptable) and ends within MINIMUM_TIME_RTOL. Every solve is the same NLP (the robust default mesh at the
     first upper end, or K / degree as given; point blocks compiled where a C compiler is, for ``compiled="auto"``),
-    warm-started from the acceptable solution nearest in time. The slew at the bracket's upper end is then verified
-    as any slew (``verify_slew``: the high-fidelity scene and its band too) and kept within imax
-    (``_within_current_limit``); ``minimum_time`` in its summary also holds ``residual_max`` and the ``search``
-    (T, acceptable, worst residual [m], solver status of each solve). One free-time NLP for the whole band did not
+    warm-started from the acceptable solution nearest in time. A solve whose re-simulated current on the scene breaks
+    imax is solved again with a lower NLP bound (``_within_current_limit``) before its band is checked, and is not
+    acceptable when it still breaks imax. The slew at the bracket's upper end is then verified as any slew
+    (``verify_slew``: the high-fidelity scene and its band too; kept within imax there as well); should that find
+    it beyond the limits or its band above residual_max, the search goes on above it. ``minimum_time`` in its
+    summary also holds ``residual_max`` and the ``search`` (T, acceptable, worst residual [m], solver status of
+    each solve, a note where it broke imax or failed its verification). One free-time NLP for the whole band did not
     converge in 500 Ipopt iterations (~20 min, em-Ke0.2, EI +-10 %); a fixed-time one does in 30-55. SolverFailed
-    when no T up to the widened upper end is acceptable."""
+    when no T up to the widened upper end is acceptable (as often as the verification turned one down)."""
     if residual_max is None:
         residual_max = INSENSITIVITY_LEVEL * robust_yardstick(scene, theta_T, vmax, imax)
     elif not (math.isfinite(residual_max) and residual_max > 0):
@@ -447,38 +453,61 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
                     scheme=opts["scheme"], hold="linear", worst_case=True, compiled=compiled, weights=None,
                     solver=opts["solver"], solver_options=None, time_cap=None, raise_infeasible=False)
 
+    def on_scene(slew: _Slew, done: _Refined) -> SlewResult:
+        """The unverified result with the scene's simulation alone: what ``_within_current_limit`` reads."""
+        res = _result(slew, done, [], verify_result=False)
+        return dataclasses.replace(res, verification={"same": verify(scene, res.signal, res.T, theta_T)})
+
     def attempt(T: float) -> bool:
         slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
-        start = accepted[min(accepted, key=lambda t: abs(t - T))][1].solution if accepted else None
+        start = accepted[min(accepted, key=lambda t: abs(t - T))].collocation if accepted else None
         try:
             done = _refined_solve(slew, [(K, degree)], False, MAX_K, start=start)
         except (NLPInfeasible, SolverFailed) as exc:
             search.append({"T": T, "acceptable": False, "worst_residual": None, "status": str(exc)})
             log.info(f"robust minimum time: T = {T:.4g} s: no slew ({exc})")
             return False
-        check = verify_band(scene, done.solution.signal, T, theta_T, band, BAND_POINTS, random)
-        ok = check.worst <= residual_max
-        search.append({"T": T, "acceptable": ok, "worst_residual": check.worst, "status": done.solution.status})
+        res = _within_current_limit(on_scene(slew, done), _resolver(slew, MAX_K, on_scene))
+        check = verify_band(scene, res.signal, T, theta_T, band, BAND_POINTS, random)
+        within = not exceeds(res.verification["same"].peak_current, imax)
+        ok = check.worst <= residual_max and within
+        search.append({"T": T, "acceptable": ok, "worst_residual": check.worst, "status": res.status,
+                       **({} if within else {"note": res.note})})
         log.info(f"robust minimum time: T = {T:.4g} s leaves {check.worst:.3g} m over the band "
-                 f"({'within' if ok else 'above'} {residual_max:.3g} m)")
+                 f"({'within' if ok else 'above'} {residual_max:.3g} m{'' if within else ', breaks imax'})")
         if ok:
-            accepted[T] = (slew, done)
+            accepted[T] = res
         return ok
+
+    def verified(T: float) -> SlewResult | None:
+        """The acceptable slew at T verified as any slew (and kept within imax on the high-fidelity scene), or
+        None when that verification finds it above residual_max or beyond the limits."""
+        summary = {"T": T, **times, "residual_max": residual_max, "search": search}
+        slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
+        res = verify_slew(dataclasses.replace(accepted[T], minimum_time=summary))
+        res = _within_current_limit(res, lambda nlp_imax, prev: dataclasses.replace(
+            _resolver(slew, MAX_K)(nlp_imax, prev), minimum_time=summary))
+        if res.within_limits is not False and res.band_check["same"].worst <= residual_max:
+            return res
+        search.append({"T": T, "acceptable": False, "worst_residual": res.band_check["same"].worst,
+                       "status": res.status, "note": "verified: " + (res.note or "above residual_max")})
+        return None
 
     bound = lo
     for _ in range(MINIMUM_TIME_WIDENINGS + 1):
-        if attempt(hi):
+        for _ in range(MINIMUM_TIME_WIDENINGS + 1):
+            if attempt(hi):
+                break
+            lo, hi = hi, bound + 2.0 * (hi - bound)
+        else:
             break
-        lo, hi = hi, bound + 2.0 * (hi - bound)
-    else:
-        raise SolverFailed(f"robust minimum time: no slew up to {lo:.4g} s leaves at most {residual_max:.3g} m "
-                           f"over the band {band} (search: {[round(s['T'], 4) for s in search]} s)")
-    while hi - lo > MINIMUM_TIME_RTOL * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if attempt(mid) else (mid, hi)
-    slew, done = accepted[hi]
-    summary = {"T": hi, **times, "residual_max": residual_max, "search": search}
-    res = dataclasses.replace(_result(slew, done, []), minimum_time=summary)
-    resolve = _resolver(slew, MAX_K)
-    return _within_current_limit(res, lambda nlp_imax, prev: dataclasses.replace(resolve(nlp_imax, prev),
-                                                                                minimum_time=summary))
+        while hi - lo > MINIMUM_TIME_RTOL * hi:
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if attempt(mid) else (mid, hi)
+        res = verified(hi)
+        if res is not None:
+            return res
+        del accepted[hi]                       # not acceptable after all: search above it
+        lo, hi = hi, min((t for t in accepted if t > hi), default=bound + 2.0 * (hi - bound))
+    raise SolverFailed(f"robust minimum time: no slew up to {lo:.4g} s leaves at most {residual_max:.3g} m over the "
+                       f"band {band} within the limits (search: {[round(s['T'], 4) for s in search]} s)")
