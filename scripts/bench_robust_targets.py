@@ -14,7 +14,8 @@ scene):
   widest-3s: EI x 0.49..2.1 (the first frequency x 0.70..1.45, a width of 0.75 > 0.725) in 2.2 s and in 3 s;
   width1-2.2s: EI x 0.36..2.56 (x 0.6..1.6, a width of 1.0 > three-hump EI's 0.964) in 2.2 s.
 * three: the same slew robust over EI +-20 %, payload.mass 0..0.1 kg, root.K_e +-30 %; target: <= 5 % of the
-  yardstick on the 200-point random check (and the axes), wall <= 2 min.
+  yardstick on the 200-point random check (and the axes), wall <= 2 min. payload: over payload.mass 0..0.1 kg
+  alone (a band that changes the inertia: the hub still moves at T on its heavier samples).
 * mintime: robust minimum time, em-Ke0.2, pi/4, 24 V / 10 A, EI +-10 %, searched with residual_max 5 % of the
   2.2 s case's yardstick; targets: T shorter than the rigid bang-bang through the EI shaper, the high-fidelity
   band residual <= 5 % of that yardstick, within the limits, wall <= 5 min. Also measured (``shaped_bang_bang``,
@@ -57,6 +58,7 @@ CASES = {
     "width1-2.2s": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"arm.EI": "0.36:2.56"}),
     "three": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0,
               {"arm.EI": 0.2, "payload.mass": 0.1, "root.K_e": 0.3}),
+    "payload": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"payload.mass": 0.1}),
     "mintime": ("em-Ke0.2", math.pi / 4, None, 24.0, 10.0, {"arm.EI": 0.1}),
     "jsv": ("jsv-3m", math.pi / 6, 2.0, None, None, {"arm.EI": 0.2}),
 }

@@ -116,6 +116,22 @@ def test_robust_slew_beats_zvd_and_the_nominal_slew_over_the_stiffness_band():
 
 
 @pytest.mark.slow
+def test_a_robust_slew_over_the_payload_keeps_the_nominal_quiet():
+    """A band of payload mass changes the inertia: on its heavier samples the hub still moves at T, and brakes
+    through the motor afterwards. The robust objective counts each sample's residual (``residual_gramian``), so
+    the shared input need not trade the nominal's residual against that motion: 41 payloads of 0..0.1 kg leave at
+    most 5 % of the rigid cycloidal design's nominal residual (measured 0.3 % on the 3-mode scene; counting the
+    whole mechanical energy at T left 22 %, at the nominal). One mode, an algebraic current, K = 40."""
+    scene = load_scene("em-Ke0.2").with_model(modes=1, inductance=False)
+    theta_T, T = math.pi / 4, 2.2
+    robust = optimal_slew(scene, theta_T, T, 24.0, 10.0, K=40, refine=False, robust={"payload.mass": 0.1},
+                          verify_result=False)
+    rigid = baselines(scene, theta_T, T, 24.0, 10.0)["rigid"]
+    check = verify_band(scene, robust.signal, T, theta_T, {"payload.mass": (0.0, 0.1)}, 41)
+    assert check.worst <= 0.05 * _residual(scene, rigid.signal, T, theta_T), check.residual
+
+
+@pytest.mark.slow
 def test_minimum_time_slew_is_shorter_than_the_cycloid_and_verified_quiet():
     """Free final time with the vibration energy at T driven to zero: shorter than the cycloidal profile's
     shortest feasible time, and re-simulated it leaves less residual than the rigid design at that longer time
