@@ -35,19 +35,18 @@ current 0, input 0 for the linear hold) are bounds on z_0 and z_K; where the hub
 terminal equality on the input's exact integral (``Transcription._rest_row``, carried as a stage state), so the
 re-simulated hub rests at theta_T whatever the transcription's error.
 
-Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T. Each sample of a
-flexible arm counts its residual in place of the vibration energy: x_s(T)' F_s x_s(T), F_s the squared L2 norm
-of the tip deflection over [T, 2T] of the sample linearised at rest (``model.analysis.residual_gramian``, the
-window a verification measures) over R_ref = 1/2 y_peak^2 T, y_peak the rigid design's peak tip deflection on
-the nominal (so a residual of amplitude a counts ~ (a / y_peak)^2, as E(T) / E_ref does). The hub may still move
-at T on a sample of another inertia and brake through the motor afterwards; the residual counts what that
-braking excites, and no more. The whole mechanical energy at T it replaced counted the hub's motion as if it
-were vibration: the worst-case optimum then traded the nominal's residual against the heavy samples' hub
-motion (em-Ke0.2 in 2.2 s, payload.mass 0..0.1 kg: 22 % of the rigid residual at the nominal, BENCHMARKS.md).
-A rigid arm's samples count the whole mechanical energy at T (the nominal: its vibration energy, zero).
-Rest bounds on every sample would be near-duplicate rows (the samples' hub angles answer the input almost
-identically), and that degenerate NLP failed (em-Ke0.2, EI +-10 %, K = 60: fatrop failed, Ipopt
-Error_In_Step_Computation after 336 iterations).
+Robust samples share the input. Only the nominal sample (the first) is bound to rest at theta_T: rest bounds on
+every sample would be near-duplicate rows (the samples' hub angles answer the input almost identically), and that
+degenerate NLP failed (em-Ke0.2, EI +-10 %, K = 60: fatrop failed, Ipopt Error_In_Step_Computation after 336
+iterations). Each sample of a flexible arm counts its residual in place of the vibration energy:
+x_s(T)' F_s x_s(T), F_s the squared L2 norm of the tip deflection over [T, 2T] of the sample linearised at rest
+(``model.analysis.residual_gramian``; the window a verification measures), over R_ref = 1/2 y_peak^2 T, y_peak
+the rigid design's peak tip deflection on the nominal (so a residual of amplitude a counts ~ (a / y_peak)^2, as
+E(T) / E_ref does). On a sample of another inertia the hub still moves at T and brakes through the motor
+afterwards; the residual counts what that braking excites, and no more. The whole mechanical energy at T, which
+it replaced, counted that motion as vibration, and the worst-case optimum traded the nominal's residual against
+it (em-Ke0.2 in 2.2 s, payload.mass 0..0.1 kg: 22 % of the rigid residual, at the nominal; BENCHMARKS.md). A rigid
+arm's samples count their whole mechanical energy at T (the nominal: its vibration energy, zero).
 
 Path rows (each a scaled value, +-inf when its limit is None): the input and the current at every collocation
 point and at every knot, optionally theta_dot and tip deflection there.
