@@ -46,7 +46,8 @@ from ocp.shaping import make_shaper
 from ocp.bands import INSENSITIVITY_LEVEL, verify_band
 from ocp.inverse import rigid_design
 from ocp.minimum_time import minimum_time_slew, rigid_minimum_time
-from ocp.slew_result import BAND_POINTS, BAND_RANDOM_POINTS, SlewResult, verify_slew
+from ocp.parallel import fork_map
+from ocp.slew_result import BAND_POINTS, BAND_RANDOM_POINTS, HIFI_BAND_POINTS, SlewResult, verify_slew
 from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
 from ocp.transcription import Options, SlewRequest, transcribe
 from ocp.verify import LIMIT_RTOL, exceeds, verify
@@ -415,21 +416,22 @@ def robust_yardstick(scene: Scene, theta_T: float, vmax, imax) -> float:
 def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, residual_max: float | None,
                          times: dict, options: dict) -> SlewResult:
     """The robust minimum-time slew: bisection on T of fixed-time robust slews (``optimal_slew``'s NLP, no
-    refinement), each judged by the scene's dense check of the band (``ocp.bands.verify_band``: BAND_POINTS a field
-    and, for several fields, BAND_RANDOM_POINTS random points): T is acceptable when the solve succeeds and the
-    worst residual is at most ``residual_max`` [m]. The bracket starts at [rigid-body bound, EI-shaped bang-bang
-    time] (1.25 x the bound on a rigid model; the upper end widened up to MINIMUM_TIME_WIDENINGS times until
-    acceptable) and ends within MINIMUM_TIME_RTOL. Every solve is the same NLP (the robust default mesh at the
-    first upper end, or K / degree as given; point blocks compiled where a C compiler is, for ``compiled="auto"``),
-    warm-started from the acceptable solution nearest in time. A solve whose re-simulated current on the scene breaks
-    imax is solved again with a lower NLP bound (``_within_current_limit``) before its band is checked, and is not
-    acceptable when it still breaks imax. The slew at the bracket's upper end is then verified as any slew
-    (``verify_slew``: the high-fidelity scene and its band too; kept within imax there as well); should that find
-    it beyond the limits or its band above residual_max, the search goes on above it. ``minimum_time`` in its
-    summary also holds ``residual_max`` and the ``search`` (T, acceptable, worst residual [m], solver status of
-    each solve, a note where it broke imax or failed its verification). One free-time NLP for the whole band did not
-    converge in 500 Ipopt iterations (~20 min, em-Ke0.2, EI +-10 %); a fixed-time one does in 30-55. SolverFailed
-    when no T up to the widened upper end is acceptable (as often as the verification turned one down)."""
+    refinement), each judged by the dense checks of the band a verification makes (``ocp.bands.verify_band``: on
+    the scene BAND_POINTS a field and, for several fields, BAND_RANDOM_POINTS random points; on the high-fidelity
+    scene HIFI_BAND_POINTS, and as many random ones): T is acceptable when the solve succeeds, its re-simulated
+    current on the scene stays within imax (a solve that breaks it is solved again with a lower NLP bound,
+    ``_within_current_limit``, before its band is checked) and the worst residual on both checks is at most
+    ``residual_max`` [m]. The bracket starts at [rigid-body bound, EI-shaped bang-bang time] (1.25 x the bound on
+    a rigid model; the upper end widened up to MINIMUM_TIME_WIDENINGS times until acceptable) and ends within
+    MINIMUM_TIME_RTOL. Every solve is the same NLP (the robust default mesh at the first upper end, or K / degree
+    as given; point blocks compiled where a C compiler is, for ``compiled="auto"``), warm-started from the
+    acceptable solution nearest in time. The slew at the bracket's upper end is then verified as any slew
+    (``verify_slew``; kept within imax on the high-fidelity scene as well); should that find it beyond the limits,
+    the search goes on above it. ``minimum_time`` in its summary also holds ``residual_max`` and the ``search`` (T,
+    acceptable, worst residual on the scene and on the high-fidelity scene [m], solver status of each solve, a
+    note where it broke imax or failed its verification). One free-time NLP for the whole band did not converge in
+    500 Ipopt iterations (~20 min, em-Ke0.2, EI +-10 %); a fixed-time one does in 30-55. InfeasibleSlew when no T
+    up to the widened upper end is acceptable (as often as the verification turned one down)."""
     if residual_max is None:
         residual_max = INSENSITIVITY_LEVEL * robust_yardstick(scene, theta_T, vmax, imax)
     elif not (math.isfinite(residual_max) and residual_max > 0):
@@ -439,6 +441,7 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
     if unknown:
         raise InputError(f"robust minimum time: unknown option(s) {sorted(unknown)}")
     random = BAND_RANDOM_POINTS if len(band) > 1 else 0
+    checks = [(BAND_POINTS, random, False), (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0, True)]
     search: list[dict] = []
     accepted: dict[float, tuple[_Slew, _Refined]] = {}
 
@@ -468,29 +471,33 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
             log.info(f"robust minimum time: T = {T:.4g} s: no slew ({exc})")
             return False
         res = _within_current_limit(on_scene(slew, done), _resolver(slew, MAX_K, on_scene))
-        check = verify_band(scene, res.signal, T, theta_T, band, BAND_POINTS, random)
+        same, hifi = fork_map(lambda c: verify_band(scene, res.signal, T, theta_T, band, c[0], c[1],
+                                                    high_fidelity_check=c[2]), checks)
         within = not exceeds(res.verification["same"].peak_current, imax)
-        ok = check.worst <= residual_max and within
-        search.append({"T": T, "acceptable": ok, "worst_residual": check.worst, "status": res.status,
+        ok = max(same.worst, hifi.worst) <= residual_max and within
+        search.append({"T": T, "acceptable": ok, "worst_residual": same.worst,
+                       "worst_residual_high_fidelity": hifi.worst, "status": res.status,
                        **({} if within else {"note": res.note})})
-        log.info(f"robust minimum time: T = {T:.4g} s leaves {check.worst:.3g} m over the band "
-                 f"({'within' if ok else 'above'} {residual_max:.3g} m{'' if within else ', breaks imax'})")
+        log.info(f"robust minimum time: T = {T:.4g} s leaves {same.worst:.3g} m over the band, {hifi.worst:.3g} m "
+                 f"on the high-fidelity scene ({'within' if ok else 'above'} {residual_max:.3g} m"
+                 f"{'' if within else ', breaks imax'})")
         if ok:
             accepted[T] = res
         return ok
 
     def verified(T: float) -> SlewResult | None:
         """The acceptable slew at T verified as any slew (and kept within imax on the high-fidelity scene), or
-        None when that verification finds it above residual_max or beyond the limits."""
+        None when that verification finds it beyond the limits or above residual_max on either band check."""
         summary = {"T": T, **times, "residual_max": residual_max, "search": search}
         slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
         res = verify_slew(dataclasses.replace(accepted[T], minimum_time=summary))
         res = _within_current_limit(res, lambda nlp_imax, prev: dataclasses.replace(
             _resolver(slew, MAX_K)(nlp_imax, prev), minimum_time=summary))
-        if res.within_limits is not False and res.band_check["same"].worst <= residual_max:
+        if res.within_limits is not False and max(c.worst for c in res.band_check.values()) <= residual_max:
             return res
         search.append({"T": T, "acceptable": False, "worst_residual": res.band_check["same"].worst,
-                       "status": res.status, "note": "verified: " + (res.note or "above residual_max")})
+                       "worst_residual_high_fidelity": res.band_check["high_fidelity"].worst, "status": res.status,
+                       "note": "verified: " + (res.note or "beyond the limits")})
         return None
 
     bound = lo
@@ -509,5 +516,5 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
             return res
         del accepted[hi]                       # not acceptable after all: search above it
         lo, hi = hi, min((t for t in accepted if t > hi), default=bound + 2.0 * (hi - bound))
-    raise SolverFailed(f"robust minimum time: no slew up to {lo:.4g} s leaves at most {residual_max:.3g} m over the "
-                       f"band {band} within the limits (search: {[round(s['T'], 4) for s in search]} s)")
+    raise InfeasibleSlew(f"robust minimum time: no slew up to {lo:.4g} s leaves at most {residual_max:.3g} m over "
+                         f"the band {band} within the limits (search: {[round(s['T'], 4) for s in search]} s)")

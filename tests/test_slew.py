@@ -167,10 +167,12 @@ def test_a_minimum_time_slew_at_the_current_limit_stays_within_it_on_re_simulati
 @pytest.mark.slow
 def test_a_robust_minimum_time_slew_is_the_shortest_that_leaves_its_residual_over_the_band():
     """A search over T of fixed-time robust slews: the result leaves at most residual_max on the scene's dense
-    check of the band (41 points, where the samples are 11), and at most 10 % more at 12 points of the band that the
-    search never checked (between its points, where a sampled-only robustness breaks first), within the limits and
-    verified; the search found a time within MINIMUM_TIME_RTOL below it unacceptable, and the time lies between
-    the rigid-body bound and the EI-shaped bang-bang's (one mode, K = 40: the small case of the bench's)."""
+    check of the band (41 points, where the samples are 11) and on the high-fidelity scene's, and at most 10 % more
+    at 12 points of the band that the search never checked (between its points, where a sampled-only robustness
+    breaks first), within the limits and verified; the search found a time within MINIMUM_TIME_RTOL below it
+    unacceptable, and the time lies between the rigid-body bound and the EI-shaped bang-bang's (one mode, K = 40:
+    the small case of the bench's; its high-fidelity scene's four modes, not its own, set T here: 2.05 s where the
+    scene alone allowed 1.90 s)."""
     from ocp.slew import MINIMUM_TIME_RTOL, verified_minimum_time
     scene = load_scene("em-Ke0.2").with_model(modes=1)
     theta_T, band, residual_max = math.pi / 4, {"arm.EI": (67.5, 82.5)}, 1e-4
@@ -178,6 +180,7 @@ def test_a_robust_minimum_time_slew_is_the_shortest_that_leaves_its_residual_ove
     mt = r.minimum_time
     assert mt["rigid_bound"] < r.T <= mt["ei_shaped_bang_bang"] * 1.25 ** 3
     assert r.band_check["same"].worst <= residual_max and r.band_check["same"].residual.size == 41
+    assert r.band_check["high_fidelity"].worst <= residual_max
     between = verify_band(scene, r.signal, r.T, theta_T, band, points=14)   # k/13 = j/40 only at the ends
     assert between.worst <= residual_max * 1.1, between.residual
     shorter = [s for s in mt["search"] if not s["acceptable"] and s["T"] < r.T]
