@@ -128,11 +128,11 @@ def run(case: str, yardstick_2p2: float | None) -> dict:
            "degree": r.degree, "yardstick_m": yardstick, "verified": r.verified,
            "verdicts": {k: v.reason or "ok" for k, v in r.verdicts.items()}, "within_limits": r.within_limits,
            "note": r.note}
-    if len(r.robust) == 1:      # the band's width in the shapers' terms: (f1(hi) - f1(lo)) / f1(nominal)
+    if len(r.robust) == 1:      # the band's width in the shapers' terms: |f1(hi) - f1(lo)| / f1(nominal)
         (field, (lo, hi)), = r.robust.items()
         f1 = {k: drive_modes(build_model(scene.replace(field, v) if v is not None else scene)).natural_frequency_hz[0]
               for k, v in (("lo", lo), ("hi", hi), ("nominal", None))}
-        out["frequency_width"] = (f1["hi"] - f1["lo"]) / f1["nominal"]
+        out["frequency_width"] = abs(f1["hi"] - f1["lo"]) / f1["nominal"]
     for which, check in r.band_check.items():
         out[f"band_{which}"] = {"points": int(check.residual.size), "worst_m": check.worst,
                                 "worst_at": {k: float(v) for k, v in check.worst_values.items()},
