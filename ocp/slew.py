@@ -43,11 +43,10 @@ from ocp.collocation import (DEGREES, MAX_K, CollocationSolution, NLPInfeasible,
 from ocp.inverse import peak_values, resolve_limits, round_up, shortest_feasible_time
 from ocp.profiles import make_profile
 from ocp.shaping import make_shaper
-from ocp.bands import INSENSITIVITY_LEVEL, verify_band
+from ocp.bands import INSENSITIVITY_LEVEL
 from ocp.inverse import rigid_design
 from ocp.minimum_time import minimum_time_slew, rigid_minimum_time
-from ocp.parallel import fork_map
-from ocp.slew_result import BAND_POINTS, BAND_RANDOM_POINTS, HIFI_BAND_POINTS, SlewResult, verify_slew
+from ocp.slew_result import SlewResult, check_band, verify_slew
 from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
 from ocp.transcription import Options, SlewRequest, transcribe
 from ocp.verify import LIMIT_RTOL, exceeds, verify
@@ -416,9 +415,8 @@ def robust_yardstick(scene: Scene, theta_T: float, vmax, imax) -> float:
 def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, residual_max: float | None,
                          times: dict, options: dict) -> SlewResult:
     """The robust minimum-time slew: bisection on T of fixed-time robust slews (``optimal_slew``'s NLP, no
-    refinement), each judged by the dense checks of the band a verification makes (``ocp.bands.verify_band``: on
-    the scene BAND_POINTS a field and, for several fields, BAND_RANDOM_POINTS random points; on the high-fidelity
-    scene HIFI_BAND_POINTS, and as many random ones): T is acceptable when the solve succeeds, its re-simulated
+    refinement), each judged by the dense checks of the band a verification makes (``ocp.slew_result.check_band``,
+    on the scene and on the high-fidelity scene): T is acceptable when the solve succeeds, its re-simulated
     current on the scene stays within imax (a solve that breaks it is solved again with a lower NLP bound,
     ``_within_current_limit``, before its band is checked) and the worst residual on both checks is at most
     ``residual_max`` [m]. The bracket starts at [rigid-body bound, EI-shaped bang-bang time] (1.25 x the bound on
@@ -440,8 +438,6 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
     unknown = set(opts) - {"K", "degree", "scheme", "solver", "compiled", "electrical"}
     if unknown:
         raise InputError(f"robust minimum time: unknown option(s) {sorted(unknown)}")
-    random = BAND_RANDOM_POINTS if len(band) > 1 else 0
-    checks = [(BAND_POINTS, random, False), (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0, True)]
     search: list[dict] = []
     accepted: dict[float, tuple[_Slew, _Refined]] = {}
 
@@ -471,8 +467,8 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
             log.info(f"robust minimum time: T = {T:.4g} s: no slew ({exc})")
             return False
         res = _within_current_limit(on_scene(slew, done), _resolver(slew, MAX_K, on_scene))
-        same, hifi = fork_map(lambda c: verify_band(scene, res.signal, T, theta_T, band, c[0], c[1],
-                                                    high_fidelity_check=c[2]), checks)
+        band_check = check_band(scene, res.signal, T, theta_T, band)
+        same, hifi = band_check["same"], band_check["high_fidelity"]
         within = not exceeds(res.verification["same"].peak_current, imax)
         ok = max(same.worst, hifi.worst) <= residual_max and within
         search.append({"T": T, "acceptable": ok, "worst_residual": same.worst,
@@ -482,7 +478,7 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
                  f"on the high-fidelity scene ({'within' if ok else 'above'} {residual_max:.3g} m"
                  f"{'' if within else ', breaks imax'})")
         if ok:
-            accepted[T] = res
+            accepted[T] = dataclasses.replace(res, band_check=band_check)
         return ok
 
     def verified(T: float) -> SlewResult | None:
@@ -490,7 +486,7 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
         None when that verification finds it beyond the limits or above residual_max on either band check."""
         summary = {"T": T, **times, "residual_max": residual_max, "search": search}
         slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
-        res = verify_slew(dataclasses.replace(accepted[T], minimum_time=summary))
+        res = verify_slew(dataclasses.replace(accepted[T], minimum_time=summary), accepted[T].band_check)
         res = _within_current_limit(res, lambda nlp_imax, prev: dataclasses.replace(
             _resolver(slew, MAX_K)(nlp_imax, prev), minimum_time=summary))
         if res.within_limits is not False and max(c.worst for c in res.band_check.values()) <= residual_max:

@@ -159,10 +159,23 @@ def _nanmax(*arrays) -> float | None:
     return float(vals.max()) if vals.size else None
 
 
-def verify_slew(res: SlewResult) -> SlewResult:
+def check_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict) -> dict:
+    """A robust slew's dense checks of its ``band`` ({field: (lo, hi)}), made in parallel: {"same": the scene's
+    (BAND_POINTS a field; for several fields also BAND_RANDOM_POINTS random points), "high_fidelity": the
+    high-fidelity scene's (HIFI_BAND_POINTS a field, and as many random points)} (``ocp.bands.BandCheck`` each)."""
+    random = BAND_RANDOM_POINTS if len(band) > 1 else 0
+    checks = {"same": (BAND_POINTS, random, False),
+              "high_fidelity": (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0, True)}
+    return dict(zip(checks, fork_map(
+        lambda c: verify_band(scene, signal, T, theta_T, band, c[0], c[1], high_fidelity_check=c[2]),
+        checks.values())))
+
+
+def verify_slew(res: SlewResult, band_check: dict | None = None) -> SlewResult:
     """``res`` verified: the optimal and the rigid cycloidal design (the reference of the residual fractions) on
     the scene and on its high-fidelity version, the collocation-vs-simulation mismatch on the optimisation scene,
-    and a robust slew's dense check of its band."""
+    and a robust slew's dense check of its band (``band_check``: that check, already made of ``res.signal``, as
+    {"same": BandCheck, "high_fidelity": BandCheck})."""
     scene, T, th = res.scene, res.T, res.theta_T
     hifi = high_fidelity(scene)
     rigid = rigid_design(scene, make_profile("cycloidal", th, T)).signal
@@ -173,16 +186,14 @@ def verify_slew(res: SlewResult) -> SlewResult:
     verification = {"same": opt_same, "high_fidelity": opt_hifi}
     rigid_verification = {"same": rigid_same, "high_fidelity": rigid_hifi}
     mismatch = collocation_mismatch(res.optimisation_scene, res.signal, res.collocation.t, res.collocation.x[0])
-    band_check = {}
-    if res.robust:
+    if band_check is None:
+        band_check = {}
+    elif set(band_check) != {"same", "high_fidelity"}:
+        raise ValueError(f"band_check: needs the keys same and high_fidelity, not {sorted(band_check)}")
+    if res.robust and not band_check:
         log.info(f"checking the robust slew over its band ({BAND_POINTS} points a field, {HIFI_BAND_POINTS} on "
                  "the high-fidelity scene)")
-        random = BAND_RANDOM_POINTS if len(res.robust) > 1 else 0
-        checks = {"same": (BAND_POINTS, random, False),
-                  "high_fidelity": (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0, True)}
-        band_check = dict(zip(checks, fork_map(
-            lambda c: verify_band(scene, res.signal, T, th, res.robust, c[0], c[1], high_fidelity_check=c[2]),
-            checks.values())))
+        band_check = check_band(scene, res.signal, T, th, res.robust)
     return dataclasses.replace(
         res, verification=verification, rigid_signal=rigid, rigid_verification=rigid_verification,
         rigid_residual={k: v.metrics.residual_amplitude for k, v in rigid_verification.items()}, mismatch=mismatch,
