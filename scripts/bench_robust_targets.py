@@ -12,7 +12,7 @@ scene):
   same on K = 180 intervals (``MESH``). wider-3s: pi/4 in 3 s over EI x 0.5..2 (the first frequency x
   0.71..1.41, a width of 0.70 in the shapers' terms, two-hump EI's is 0.725), its own yardstick. widest-2.2s,
   widest-3s: EI x 0.49..2.1 (the first frequency x 0.70..1.45, a width of 0.75 > 0.725) in 2.2 s and in 3 s;
-  width1-2.2s: EI x 0.36..2.56 (x 0.6..1.6, a width of 1.0 > three-hump EI's 0.964) in 2.2 s.
+  width1-2.2s, width1-3s: EI x 0.36..2.56 (x 0.6..1.6, a width of 1.0 > three-hump EI's 0.964) in 2.2 s and 3 s.
 * three: the same slew robust over EI +-20 %, payload.mass 0..0.1 kg, root.K_e +-30 %; target: <= 5 % of the
   yardstick on the 200-point random check (and the axes), wall <= 2 min. payload: over payload.mass 0..0.1 kg
   alone (a band that changes the inertia: the hub still moves at T on its heavier samples).
@@ -56,6 +56,7 @@ CASES = {
     "widest-2.2s": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"arm.EI": "0.49:2.1"}),
     "widest-3s": ("em-Ke0.2", math.pi / 4, 3.0, 24.0, 10.0, {"arm.EI": "0.49:2.1"}),
     "width1-2.2s": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"arm.EI": "0.36:2.56"}),
+    "width1-3s": ("em-Ke0.2", math.pi / 4, 3.0, 24.0, 10.0, {"arm.EI": "0.36:2.56"}),
     "three": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0,
               {"arm.EI": 0.2, "payload.mass": 0.1, "root.K_e": 0.3}),
     "payload": ("em-Ke0.2", math.pi / 4, 2.2, 24.0, 10.0, {"payload.mass": 0.1}),
