@@ -439,7 +439,7 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
     if unknown:
         raise InputError(f"robust minimum time: unknown option(s) {sorted(unknown)}")
     search: list[dict] = []
-    accepted: dict[float, tuple[_Slew, _Refined]] = {}
+    accepted: dict[float, SlewResult] = {}          # T -> its slew, within imax on the scene, with its band checks
 
     lo = times["rigid_bound"]
     hi = times.get("ei_shaped_bang_bang", lo * 1.25)
@@ -499,7 +499,7 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
     bound = lo
     for _ in range(MINIMUM_TIME_WIDENINGS + 1):
         for _ in range(MINIMUM_TIME_WIDENINGS + 1):
-            if attempt(hi):
+            if hi in accepted or attempt(hi):
                 break
             lo, hi = hi, bound + 2.0 * (hi - bound)
         else:
