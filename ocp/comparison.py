@@ -177,8 +177,8 @@ class Comparison:
             lines.append(f"  minimum time {mt['T']:.4g} s; rigid-body bound {mt['rigid_bound']:.4g} s; the rigid "
                          f"bang-bang through ZVD {mt.get('zvd_shaped_bang_bang', math.nan):.4g} s, through EI "
                          f"{mt.get('ei_shaped_bang_bang', math.nan):.4g} s"
-                         + (f"; the shortest T leaving <= {mt['residual_max']:.3g} m on the scene's band check"
-                            if "residual_max" in mt else ""))
+                         + (f"; the shortest T leaving <= {mt['residual_max']:.3g} m on the band checks of the "
+                            "scene and the high-fidelity scene" if "residual_max" in mt else ""))
         if r.band_check:
             lines.append("  band check of the optimal design: worst residual " + ", ".join(
                 f"{c.worst:.3g} m on the {'high-fidelity scene' if k == 'high_fidelity' else 'scene'} "
