@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 import scipy.linalg
 
@@ -63,8 +65,7 @@ def drive_modes(model: Model, p=None) -> DriveModes:
     nothing depends on it) are integrators with an exact zero eigenvalue: they are removed before the
     eigenvalue problem, since a double zero eigenvalue would split by round-off into a spurious slow pair.
     """
-    jac = model.ode.factory("ode_jac_x", ["x", "u", "p"], ["jac:xdot:x"])
-    A = np.array(jac(model.rest_state(), np.zeros(model.nu), model.p if p is None else p))
+    A, _ = rest_linearization(model, None, p)
     keep = np.ones(model.nx, dtype=bool)
     while True:
         idle = np.flatnonzero(keep)[~A[np.ix_(keep, keep)].any(axis=0)]
@@ -78,14 +79,22 @@ def drive_modes(model: Model, p=None) -> DriveModes:
                       model.scene.drive.kind)
 
 
-def rest_linearization(model: Model, output: str, p=None) -> tuple[np.ndarray, np.ndarray]:
-    """(A (nx, nx), c (nx,)): ``model.ode``'s Jacobian and the gradient of output ``output`` in the state, both at
-    ``model.rest_state()`` with input u = 0 (the arm after a slew, as ``drive_modes`` says), parameters ``p``."""
+def rest_linearization(model: Model, output: str | None, p=None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(A (nx, nx), c (nx,)): ``model.ode``'s Jacobian and the gradient of output ``output`` in the state (None
+    without an output), both at ``model.rest_state()`` with input u = 0 (the arm after a slew, as
+    ``drive_modes`` says), parameters ``p``."""
     p = model.p if p is None else p
     x0, u0 = model.rest_state(), np.zeros(model.nu)
-    A = np.array(model.ode.factory("ode_jac_x", ["x", "u", "p"], ["jac:xdot:x"])(x0, u0, p))
-    C = np.array(model.output.factory("output_jac_x", ["x", "u", "p"], ["jac:y:x"])(x0, u0, p))
-    return A, C[model.output_index(output)]
+    A = np.array(_state_jacobian(model.ode, "xdot")(x0, u0, p))
+    if output is None:
+        return A, None
+    return A, np.array(_state_jacobian(model.output, "y")(x0, u0, p))[model.output_index(output)]
+
+
+@functools.lru_cache(maxsize=64)
+def _state_jacobian(fn: ca.Function, out: str) -> ca.Function:
+    """(x, u, p) -> d out / dx of ``fn``, built once a Function (a model structure's, shared by its samples)."""
+    return fn.factory(f"{fn.name()}_jac_x", ["x", "u", "p"], [f"jac:{out}:x"])
 
 
 def residual_gramian(model: Model, horizon: float, output: str = "tip_deflection", p=None) -> np.ndarray:

@@ -362,8 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "over T of robust slews); the baselines are compared at that time")
     sl.add_argument("--residual-max", type=RESIDUAL, default=None,
                     help="with --minimum-time --robust: the largest residual amplitude [m] allowed anywhere on the "
-                         "band's checks on the scene and the high-fidelity scene (default 5 %% of the rigid cycloidal design's at its shortest time "
-                         "within the limits)")
+                         "band's checks on the scene and the high-fidelity scene (default 5 %% of the rigid "
+                         "cycloidal design's at its shortest time within the limits)")
     sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
                     help="values of the uncertain field (the robust band's first field; else EI over the first "
                          f"frequency +-20 %%) on every design's insensitivity curve (default {INSENSITIVITY_POINTS}; "

@@ -14,8 +14,8 @@ false`` (algebraic current) and verifies on the scene's inductance model; "auto"
 L_a/R_a is below 2 % of the interval length T/K, i.e. when the pole is far faster than anything the mesh
 can represent (lab-link: 0.07 ms vs 6 ms; em-*: 2 ms vs 22 ms is kept).
 
-Also here: robust slews (one input, parameter samples across a band: mean or
-worst residual energy, then a dense check of the band), and minimum-time slews (robust too).
+Also here: robust slews (one input, parameter samples across a band: the mean or worst sample's residual, then
+a dense check of the band), and minimum-time slews (robust: a search over T of robust slews).
 
 ``optimal_slew`` runs in steps, one job each: the mesh (``_mesh``), the rigid-body bound on the time, the solves
 (``_solve``) inside the bounded refinement loop (``_refined_solve``, over ``refinement_meshes``), and the verification
@@ -40,11 +40,10 @@ from model.simulate import DriveSignal, simulate
 from ocp.baselines import shaper_tuning
 from ocp.collocation import (DEGREES, MAX_K, CollocationSolution, NLPInfeasible, default_mesh,
                              solve)
-from ocp.inverse import peak_values, resolve_limits, round_up, shortest_feasible_time
+from ocp.inverse import peak_values, resolve_limits, rigid_design, round_up, shortest_feasible_time
 from ocp.profiles import make_profile
 from ocp.shaping import make_shaper
 from ocp.bands import INSENSITIVITY_LEVEL
-from ocp.inverse import rigid_design
 from ocp.minimum_time import minimum_time_slew, rigid_minimum_time
 from ocp.slew_result import SlewResult, check_band, verify_slew
 from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
@@ -86,7 +85,6 @@ em-Ke0.2, pi/4 in 2.2 s at 24 V / 10 A, EI x 0.64..1.44, robust default mesh: 97
 pi/6 in 2 s, EI +-20 %: 491 / 479 um -> 33 / 30 um (``scripts/bench_robust_targets.py``, BENCHMARKS.md); at the
 minimum time's edge, em-Ke0.2 EI +-10 % in 1.84 s on K = 160, see ``scripts/bench_robust_weights.py``. The nominal
 slews keep DEFAULT_WEIGHTS, whose kink term keeps the modes the model does not know unexcited."""
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,8 +348,6 @@ def _infeasible(scene: Scene, r: SlewRequest, shortest: float | None) -> Infeasi
     return InfeasibleSlew(msg, None if state_bounds else shortest)
 
 
-
-
 # ---- minimum time -------------------------------------------------------------------------------------------
 
 MINIMUM_TIME_RTOL = 5e-3
@@ -371,7 +367,8 @@ def verified_minimum_time(scene: Scene, theta_T: float, vmax=None, imax=None, *,
 
     One arm: the free-time NLP (``minimum_time_slew``, ``options`` passed on) with its vibration driven to zero.
     A band (``robust`` as in ``optimal_slew``): the shortest T at which one input, shared by the band's samples,
-    leaves at most ``residual_max`` [m] on the scene's dense check of the band (``_robust_minimum_time``; default
+    leaves at most ``residual_max`` [m] on the dense checks of the band on the scene and on the high-fidelity
+    scene (``_robust_minimum_time``; default
     5 % of the yardstick, ``robust_yardstick``); ``options``: K, degree, scheme, solver, compiled of its solves."""
     vmax, imax = resolve_limits(scene, vmax, imax)
     band = robust_band(scene, robust)
@@ -457,8 +454,11 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
         res = _result(slew, done, [], verify_result=False)
         return dataclasses.replace(res, verification={"same": verify(scene, res.signal, res.T, theta_T)})
 
+    def at(T: float) -> _Slew:
+        return dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
+
     def attempt(T: float) -> bool:
-        slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
+        slew = at(T)
         start = accepted[min(accepted, key=lambda t: abs(t - T))].collocation if accepted else None
         try:
             done = _refined_solve(slew, [(K, degree)], False, MAX_K, start=start)
@@ -485,7 +485,7 @@ def _robust_minimum_time(scene: Scene, theta_T: float, vmax, imax, band: dict, r
         """The acceptable slew at T verified as any slew (and kept within imax on the high-fidelity scene), or
         None when that verification finds it beyond the limits or above residual_max on either band check."""
         summary = {"T": T, **times, "residual_max": residual_max, "search": search}
-        slew = dataclasses.replace(base, request=dataclasses.replace(base.request, T=T))
+        slew = at(T)
         res = verify_slew(dataclasses.replace(accepted[T], minimum_time=summary), accepted[T].band_check)
         res = _within_current_limit(res, lambda nlp_imax, prev: dataclasses.replace(
             _resolver(slew, MAX_K)(nlp_imax, prev), minimum_time=summary))

@@ -239,6 +239,6 @@ def robust_points(scene: Scene, name: str, lo: float, hi: float) -> int:
     ROBUST_FREQUENCY_STEP between neighbours (ROBUST_POINTS..MAX_ROBUST_POINTS; ROBUST_POINTS for a rigid arm)."""
     if scene.model.rigid:
         return ROBUST_POINTS
-    f_lo, f_hi = (drive_modes(build_model(scene.replace(name, v))).natural_frequency_hz[0] for v in (lo, hi))
+    f_lo, f_hi = (_first_frequency(scene.replace(name, v)) for v in (lo, hi))
     steps = math.ceil(abs(math.log(f_hi / f_lo)) / ROBUST_FREQUENCY_STEP - 1e-9)
     return int(min(max(steps + 1, ROBUST_POINTS), MAX_ROBUST_POINTS))

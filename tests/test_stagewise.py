@@ -125,7 +125,6 @@ def test_implicit_and_explicit_collocation_reach_the_same_optimum():
     assert np.abs(u_a - u_b).max() <= 1e-7 * np.abs(u_a).max()
 
 
-
 @pytest.mark.skipif(compiler() is None, reason="no C compiler")
 def test_auto_compiles_a_mid_sized_block_quickly_and_equal_to_the_virtual_machine(tmp_path, monkeypatch):
     """compiled="auto" leaves a block of fewer than COMPILE_QUICK_MIN_INSTANCES instances to the virtual machine;
