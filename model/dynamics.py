@@ -2,7 +2,10 @@
 
 ``build_model(scene)`` returns a :class:`Model` whose ``ode(x, u, p) -> xdot`` is the scene's dynamics and whose
 ``output(x, u, p) -> y`` gives the measurable signals. Parameters that do not change the mode shapes are the inputs
-``p`` (see ``PARAM_NAMES``), so every scene sharing a model structure shares one built Function (cached).
+``p`` (see ``PARAM_NAMES``), so every scene sharing a model structure shares one built Function (cached). The payload
+and the root spring change the mode shapes, so each of their values is a structure of its own; a model built on
+another scene's modes (``build_model(scene, basis=other)``, a Ritz basis) takes them as inputs too, so that scenes
+differing in them (a robust slew's samples) share one Function.
 
 State layout (spec §8): ``[theta, q_1..q_N, theta_dot, q_1_dot..q_N_dot, current]`` where applicable:
 theta [rad], q_i [-] (v = l Σ φ_i q_i), theta_dot [rad/s], q_i_dot [1/s], current [A].
@@ -26,14 +29,17 @@ import numpy as np
 
 from . import motor
 from .errors import SceneError
-from .lagrangian import quadrature_mechanics
+from .lagrangian import EndConditions, quadrature_mechanics
 from .modal import hub_locked_omega, modal_damping
 from .modal_form import POLYNOMIAL_LEVELS, modal_mechanics, preferred_form
 from .modes import ModeSet, mode_set, quadrature_tables
-from .scene import Scene
+from .scene import Payload, Scene
 
-PARAM_NAMES = ("EI", "hub_inertia", "R_a", "L_a", "K_m", "K_b", "B", "gear_ratio", "efficiency", "damping")
-"""Names of the parameter vector p, in order; units N m^2, kg m^2, ohm, H, N m/A, V s/rad, N m s/rad, -, -, -."""
+PARAM_NAMES = ("EI", "hub_inertia", "R_a", "L_a", "K_m", "K_b", "B", "gear_ratio", "efficiency", "damping",
+               "payload_mass", "payload_inertia", "K_e")
+"""Names of the parameter vector p, in order; units N m^2, kg m^2, ohm, H, N m/A, V s/rad, N m s/rad, -, -, -,
+kg, kg m^2, - (K_e: 0 for a clamped root). The last three act only in a model on another scene's modes
+(``build_model(..., basis=)``); elsewhere they shape the modes and are constants of the structure."""
 
 FORMS = ("auto", "modal", "quadrature", "single-rule")
 
@@ -45,7 +51,8 @@ def parameter_vector(scene: Scene) -> np.ndarray:
     """The parameter vector p (shape (len(PARAM_NAMES),)) of a scene."""
     m = scene.motor
     return np.array([scene.arm.EI, scene.hub.inertia, m.R_a, m.L_a, m.K_m, m.K_b, m.B, m.gear_ratio,
-                     m.efficiency, scene.model.damping], dtype=float)
+                     m.efficiency, scene.model.damping, scene.payload.mass, scene.payload.inertia,
+                     0.0 if scene.root.clamped else scene.root.K_e], dtype=float)
 
 
 def structure_key(scene: Scene) -> Scene:
@@ -55,6 +62,20 @@ def structure_key(scene: Scene) -> Scene:
         hub=dataclasses.replace(scene.hub, mass=0.0, extra_inertia=0.0),
         motor=type(scene.motor)(L_a=1.0), limits=type(scene.limits)(),
         model=dataclasses.replace(scene.model, damping=0.0))
+
+
+def _basis_key(scene: Scene) -> Scene:
+    """``structure_key`` with the payload and a spring root's K_e canonical too: the structure of a model on
+    another scene's modes."""
+    key = structure_key(scene)
+    return dataclasses.replace(key, payload=Payload(),
+                               root=dataclasses.replace(key.root, K_e=key.root.K_e if key.root.clamped else 1.0))
+
+
+def _mode_parameters(scene: Scene) -> tuple[float, float, float]:
+    """(K_e, a2, a3) of the scene's hub-locked modes (``model.modes.mode_set``)."""
+    arm, pay = scene.arm, scene.payload
+    return scene.root.K_e, pay.mass / arm.mass, pay.inertia / (arm.mass * arm.length**2)
 
 
 @dataclass(frozen=True)
@@ -106,13 +127,18 @@ class Model:
         return self.output_names.index(name)
 
 
-def build_model(scene: Scene, form: str = "auto") -> Model:
+def build_model(scene: Scene, form: str = "auto", basis: Scene | None = None) -> Model:
     """The Model of a scene; Functions are built once per model structure and reused (see ``structure_key``).
 
     form: how the arm's mechanics are built (``FORMS``): "modal" (polynomial, LIN0/LIN/NL4 only), "quadrature"
     (the reference) or "auto" (the cheaper of the two for the structure). Both are the same equations to round-off.
     "single-rule": the quadrature form with NLX on one Gauss rule instead of its panels (the form the panels
     replaced, kept as their reference).
+
+    basis: a scene of the same structure but for its payload and root K_e, whose hub-locked modes become the
+    scene's Ritz basis (default: the scene's own modes, exact). The scene's payload mass, inertia and K_e are then
+    parameters of p, so every scene on one basis shares one Function (with every payload and spring term kept).
+    On its own modes such a model is the exact one to round-off. A rigid arm has no modes: basis is ignored.
     """
     if form not in FORMS:
         raise SceneError("form", form, f"must be one of {FORMS}")
@@ -121,7 +147,14 @@ def build_model(scene: Scene, form: str = "auto") -> Model:
         raise SceneError("form", form, f"the {level} level is not polynomial: use the quadrature form")
     if form == "auto":
         form = preferred_form(level, scene.model.modes)
-    return dataclasses.replace(_build_structure(structure_key(scene), form), scene=scene, p=parameter_vector(scene))
+    if basis is None or scene.model.rigid:
+        structure = _build_structure(structure_key(scene), form)
+    elif _basis_key(basis) != _basis_key(scene):
+        raise SceneError("basis", basis.name, f"differs from scene {scene.name} in more than its payload and "
+                         "root K_e (arm, hub, attachment, clamped or spring root, fidelity and drive must agree)")
+    else:
+        structure = _build_structure(_basis_key(scene), form, _mode_parameters(basis))
+    return dataclasses.replace(structure, scene=scene, p=parameter_vector(scene))
 
 
 def clear_model_cache() -> None:
@@ -131,13 +164,15 @@ def clear_model_cache() -> None:
 
 
 @functools.lru_cache(maxsize=64)
-def _build_structure(scene: Scene, form: str) -> Model:
+def _build_structure(scene: Scene, form: str, basis: tuple[float, float, float] | None = None) -> Model:
+    """The Functions of a structure; ``basis``: the (K_e, a2, a3) of another scene's modes, with the end
+    conditions as parameters (``build_model``)."""
     fid = scene.model
     p = ca.SX.sym("p", len(PARAM_NAMES))
     P = dict(zip(PARAM_NAMES, ca.vertsplit(p)))
     if fid.rigid:
         return _rigid_model(scene, p, P)
-    return _flexible_model(scene, p, P, form)
+    return _flexible_model(scene, p, P, form, basis)
 
 
 def _motor_force(scene: Scene, P: dict, thd, x_i, u_in):
@@ -193,12 +228,14 @@ def _rigid_model(scene: Scene, p, P) -> Model:
     return Model(scene, ode, output, names, _drive_io(scene), out_names, np.zeros(len(PARAM_NAMES)), None, None)
 
 
-def _flexible_model(scene: Scene, p, P, form: str) -> Model:
-    """LIN0, LIN, NL4, NLX with two-way or prescribed-hub coupling and any drive (spec §4, §6, §8)."""
+def _flexible_model(scene: Scene, p, P, form: str, basis: tuple[float, float, float] | None) -> Model:
+    """LIN0, LIN, NL4, NLX with two-way or prescribed-hub coupling and any drive (spec §4, §6, §8), on the scene's
+    own modes or (``basis``) on the modes of (K_e, a2, a3) with the end conditions as parameters."""
     fid, arm = scene.model, scene.arm
     N = fid.modes
-    modes = mode_set(N, scene.root.K_e, scene.payload.mass / arm.mass,
-                     scene.payload.inertia / (arm.mass * arm.length**2))
+    modes = mode_set(N, *(basis or _mode_parameters(scene)))
+    ends = (EndConditions.of_scene(scene) if basis is None else
+            EndConditions(P["payload_mass"], P["payload_inertia"], P["K_e"], scene.root.clamped, symbolic=True))
     tab = quadrature_tables(modes)
     level = fid.level
     q, qd, thd = ca.SX.sym("q", N), ca.SX.sym("q_dot", N), ca.SX.sym("theta_dot")
@@ -207,7 +244,7 @@ def _flexible_model(scene: Scene, p, P, form: str) -> Model:
     # Mechanics: M(q) xdd + h(q, xd) = -dU/dx + Q; LIN0 keeps M(0) and the quadratic U of LIN.
     mechanics = modal_mechanics if form == "modal" else functools.partial(quadrature_mechanics,
                                                                           panels=form != "single-rule")
-    en = mechanics(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"])
+    en = mechanics(scene, tab, "LIN" if level == "LIN0" else level, q, qd, thd, P["EI"], P["hub_inertia"], ends)
     M = en.M
     zeros_q = ca.SX.zeros(N)
     M0 = ca.substitute(M, q, zeros_q)

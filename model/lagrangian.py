@@ -7,7 +7,8 @@ integration matrix ``C`` of those tables (the cheaper variant of the nested rule
 form is the reference of every level; ``model.modal_form`` expands the polynomial levels into monomials.
 
 Symbols (SX column vectors): ``q`` and ``qd`` (N,) modal coordinates and rates (dimensionless, 1/s),
-``thd`` hub rate [rad/s]; parameters ``EI`` [N m^2] and ``I_H`` (hub + rotor inertia) [kg m^2].
+``thd`` hub rate [rad/s]; parameters ``EI`` [N m^2] and ``I_H`` (hub + rotor inertia) [kg m^2]; the payload and the
+root spring as ``EndConditions``.
 """
 
 from __future__ import annotations
@@ -35,6 +36,32 @@ tests/test_nlx_fast.py holds both to these figures."""
 
 
 @dataclass(frozen=True)
+class EndConditions:
+    """The arm's end conditions as the energies use them: payload mass [kg] and rotary inertia [kg m^2] at the tip,
+    root stiffness K_e = K_t l / EI [-]. Numbers (``of_scene``: the scene's own; a term whose number is 0 is left
+    out) or SX parameters (``symbolic``: every term kept, so that scenes of any payload share the equations).
+    A clamped root has no spring term either way (``clamped``)."""
+
+    mass: float | ca.SX
+    inertia: float | ca.SX
+    K_e: float | ca.SX
+    clamped: bool
+    symbolic: bool = False
+
+    @classmethod
+    def of_scene(cls, scene: Scene) -> "EndConditions":
+        return cls(scene.payload.mass, scene.payload.inertia, scene.root.K_e, scene.root.clamped)
+
+    @property
+    def has_mass(self) -> bool:
+        return self.symbolic or self.mass > 0
+
+    @property
+    def has_inertia(self) -> bool:
+        return self.symbolic or self.inertia > 0
+
+
+@dataclass(frozen=True)
 class Mechanics:
     """The mechanics of one configuration as SX, for x = [theta; q] and xd = [theta_dot; q_dot]:
     M xdd + h = -[0; grad_U] + Q. T, U [J]; M (N+1, N+1) [kg m^2] (hub inertia included); h (N+1,) velocity
@@ -55,13 +82,13 @@ class Mechanics:
 class Energies:
     """Symbolic energies [J] of one configuration: kinetic T (hub + arm + payload), potential U (arm + root),
     and the kinetic energy's ingredients: velocities (2, n) [m/s] of n mass points (arm quadrature nodes, then the
-    payload) in arm-frame components, their masses (n,) [kg], and the rotary-inertia rates (k,) [rad/s] with their
+    payload) in arm-frame components, their masses (n,) [kg] (DM, or SX with a symbolic payload), and the rotary-inertia rates (k,) [rad/s] with their
     inertias (k,) [kg m^2] (hub, then payload), so that T = ½ Σ m |V|² + ½ Σ J ω²."""
 
     T: ca.SX
     U: ca.SX
     velocities: ca.SX
-    masses: np.ndarray
+    masses: ca.DM | ca.SX
     rates: ca.SX
     inertias: ca.SX
     tip_deflection: ca.SX     # v(l) [m], hub frame
@@ -113,9 +140,12 @@ def _interpolation_matrix(nodes: np.ndarray, points: np.ndarray) -> np.ndarray:
                            legendre.legvander(2 * points - 1, n - 1).T).T
 
 
-def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Energies:
-    """Kinetic and potential energy of the flexible arm for level "LIN", "NL4" or "NLX" (spec §3, §6.2)."""
-    arm, hub, pay = scene.arm, scene.hub, scene.payload
+def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H,
+             ends: EndConditions | None = None) -> Energies:
+    """Kinetic and potential energy of the flexible arm for level "LIN", "NL4" or "NLX" (spec §3, §6.2); ``ends``
+    (default: the scene's own) the payload and root spring."""
+    arm, hub = scene.arm, scene.hub
+    ends = ends or EndConditions.of_scene(scene)
     l, rho, R = arm.length, arm.rho, hub.radius
     eta = scene.root.eta
     se, ce = np.sin(eta), np.cos(eta)
@@ -145,22 +175,22 @@ def energies(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_
         return ca.horzcat(R * thd * se - uud - thd * vv, R * thd * ce + vvd + thd * (ss - uu)).T
 
     V = [velocity(v, vd, s, u, ud)]
-    masses = [rho * l * tab.w]
+    masses = [ca.DM(rho * l * tab.w)]
     rates, inertias = [thd], [I_H]
-    if pay.mass > 0:
+    if ends.has_mass:
         V.append(velocity(v_t, vd_t, l, u_t, ud_t))
-        masses.append([pay.mass])
-    if pay.inertia > 0:
+        masses.append(ends.mass)
+    if ends.has_inertia:
         slope_rate = ca.dot(ca.DM(tab.dphi_tip), qd)
         rates.append(thd + (slope_rate if level == "LIN" else slope_rate / ca.sqrt(1 - slope_t**2)))
-        inertias.append(pay.inertia)
-    V, masses = ca.horzcat(*V), np.concatenate(masses)
+        inertias.append(ends.inertia)
+    V, masses = ca.horzcat(*V), ca.vertcat(*masses)
     rates, inertias = ca.vertcat(*rates), ca.vertcat(*inertias)
-    T = 0.5 * ca.dot(ca.DM(masses), ca.sum1(V * V).T) + 0.5 * ca.dot(inertias, rates * rates)
+    T = 0.5 * ca.dot(masses, ca.sum1(V * V).T) + 0.5 * ca.dot(inertias, rates * rates)
 
     U = 0.5 * EI * l * ca.dot(w, _curvature_sq(vs, vss, level))
-    if not scene.root.clamped:
-        K_t = scene.root.K_e * EI / l
+    if not ends.clamped:
+        K_t = ends.K_e * EI / l
         slope_0 = ca.dot(ca.DM(tab.dphi_root), q)
         psi_0 = ca.asin(slope_0) if level == "NLX" else slope_0
         U += 0.5 * K_t * psi_0**2
@@ -176,12 +206,12 @@ def max_slope_sq(tab: QuadratureTables, q) -> ca.SX:
 
 
 def quadrature_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H,
-                         panels: bool = True) -> Mechanics:
+                         ends: EndConditions | None = None, panels: bool = True) -> Mechanics:
     """Mechanics of level "LIN", "NL4" or "NLX" from the quadrature energies and Kane's form (_inertia_terms);
     NLX on ``nlx_tables(tab)`` (``panels=False``: on ``tab`` itself, the single-rule form it replaces)."""
     if level == "NLX" and panels:
         tab = nlx_tables(tab)
-    en = energies(scene, tab, level, q, qd, thd, EI, I_H)
+    en = energies(scene, tab, level, q, qd, thd, EI, I_H, ends)
     M, h = _inertia_terms(en, q, qd, thd, ca.vertcat(thd, qd))
     return Mechanics(T=en.T, U=en.U, M=M, h=h, grad_U=ca.gradient(en.U, q), tip_deflection=en.tip_deflection,
                      tip_shortening=en.tip_shortening, max_slope_sq=en.max_slope_sq)
@@ -198,7 +228,7 @@ def _inertia_terms(en, q, qd, thd, xd):
     """
     V = en.velocities
     v = ca.vec(V)                                     # [Vx_1, Vy_1, Vx_2, Vy_2, ...]
-    m = ca.DM(np.repeat(en.masses, 2))
+    m = ca.vec(ca.repmat(en.masses.T, 2, 1))          # [m_1, m_1, m_2, m_2, ...], as v
     A = ca.jacobian(v, xd)
     acc = ca.jtimes(v, q, qd) + ca.vec(ca.vertcat(-thd * V[1, :], thd * V[0, :]))
     B = ca.jacobian(en.rates, xd)

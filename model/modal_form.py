@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .lagrangian import Mechanics, max_slope_sq
+from .lagrangian import EndConditions, Mechanics, max_slope_sq
 from .modes import QuadratureTables
 from .scene import Scene
 
@@ -181,20 +181,36 @@ class Evaluator:
 
 @dataclass(frozen=True, eq=False)
 class ModalEnergies:
-    """The energies of one mode set and scene structure as Polynomials in z = [q, q_dot, theta_dot]:
-    kinetic [J] of the arm and the tip mass (and, for LIN, of the payload's linearised rotation), without the
-    hub; potential U/EI [1/m] (curvature and root spring; U = EI * potential); tip_shortening u(l) [m]."""
+    """The energies of one mode set and scene structure as sums of Polynomials in z = [q, q_dot, theta_dot], each
+    term (polynomial, coefficient): kinetic [J] of the arm and the tip mass (and, for LIN, of the payload's
+    linearised rotation), without the hub; potential U/EI [1/m] (curvature and root spring; U = EI * potential);
+    tip_shortening u(l) [m]. With numeric end conditions each sum is one term of coefficient 1; with symbolic ones
+    the payload's and the root spring's terms carry their SX parameter."""
 
     n_modes: int
-    kinetic: Polynomial
-    potential: Polynomial
+    kinetic: tuple[tuple[Polynomial, float | ca.SX], ...]
+    potential: tuple[tuple[Polynomial, float | ca.SX], ...]
     tip_shortening: Polynomial
 
 
-def modal_energies(scene: Scene, tab: QuadratureTables, level: str) -> ModalEnergies:
+def _merged(terms: list) -> tuple[tuple[Polynomial, float | ca.SX], ...]:
+    """The terms (polynomial, coefficient) with every numeric one folded into the first (of coefficient 1)."""
+    first, rest = terms[0][0], []
+    for poly, c in terms[1:]:
+        if isinstance(c, ca.SX):
+            rest.append((poly, c))
+        else:
+            first = first + poly * c
+    return ((first, 1.0), *rest)
+
+
+def modal_energies(scene: Scene, tab: QuadratureTables, level: str,
+                   ends: EndConditions | None = None) -> ModalEnergies:
     """The polynomial energies of level "LIN" or "NL4" (LIN0 uses LIN's) on the quadrature tables ``tab``:
-    the same sums as ``model.lagrangian.energies``, expanded once into monomials (spec §6.2)."""
-    arm, hub, pay = scene.arm, scene.hub, scene.payload
+    the same sums as ``model.lagrangian.energies``, expanded once into monomials (spec §6.2); ``ends`` (default:
+    the scene's own) the payload and root spring."""
+    arm, hub = scene.arm, scene.hub
+    ends = ends or EndConditions.of_scene(scene)
     l, rho, R = arm.length, arm.rho, hub.radius
     se, ce = np.sin(scene.root.eta), np.cos(scene.root.eta)
     N = tab.phi.shape[1]
@@ -226,30 +242,40 @@ def modal_energies(scene: Scene, tab: QuadratureTables, level: str) -> ModalEner
 
     Vx, Vy = velocity(v, v.rate(N), l * tab.zeta, u, ud)
     w = rho * l * tab.w
-    T = (Vx.inner(Vx, w) + Vy.inner(Vy, w)) * 0.5
-    if pay.mass > 0:
+    kinetic = [((Vx.inner(Vx, w) + Vy.inner(Vy, w)) * 0.5, 1.0)]
+    if ends.has_mass:
         Vx_t, Vy_t = velocity(v_t, v_t.rate(N), l, u_t, ud_t)
-        T = T + (Vx_t * Vx_t + Vy_t * Vy_t) * (0.5 * pay.mass)
-    if pay.inertia > 0 and level == "LIN":             # psi_t ≈ v_s(l): polynomial (NL4's exact one is not)
+        kinetic.append((Vx_t * Vx_t + Vy_t * Vy_t, 0.5 * ends.mass))
+    if ends.has_inertia and level == "LIN":            # psi_t ≈ v_s(l): polynomial (NL4's exact one is not)
         omega = thd + scalar(tab.dphi_tip).rate(N)
-        T = T + omega * omega * (0.5 * pay.inertia)
+        kinetic.append((omega * omega, 0.5 * ends.inertia))
 
     vss = field(tab.ddphi)
     curvature = vss * vss if level == "LIN" else vss * vss * (vs * vs + 1.0)
-    U = curvature.integral(tab.w / (2 * l))
-    if not scene.root.clamped:
+    potential = [(curvature.integral(tab.w / (2 * l)), 1.0)]
+    if not ends.clamped:
         slope_0 = scalar(tab.dphi_root)
-        U = U + slope_0 * slope_0 * (0.5 * scene.root.K_e / l)
-    return ModalEnergies(N, T, U, u_t)
+        potential.append((slope_0 * slope_0, 0.5 * ends.K_e / l))
+    return ModalEnergies(N, _merged(kinetic), _merged(potential), u_t)
+
+
+def _terms(terms, evaluate) -> ca.SX:
+    """Σ coefficient x evaluate(polynomial) over the terms (the first's coefficient is 1)."""
+    out = evaluate(terms[0][0])
+    for poly, c in terms[1:]:
+        out = out + c * evaluate(poly)
+    return out
 
 
 # ----------------------------------------------------------------------------- equations of motion in SX
 
-def modal_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H) -> Mechanics:
+def modal_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd, EI, I_H,
+                    ends: EndConditions | None = None) -> Mechanics:
     """Mechanics of level "LIN" or "NL4" from the polynomial energies (arguments as
     ``model.lagrangian.quadrature_mechanics``): M and h explicit polynomials (h by their AD above
     EXPLICIT_VELOCITY_TERMS_MAX_MODES), plus the hub inertia and NL4's exact payload rotation."""
-    en = modal_energies(scene, tab, level)
+    ends = ends or EndConditions.of_scene(scene)
+    en = modal_energies(scene, tab, level, ends)
     N = en.n_modes
     z = ca.vertcat(q, qd, thd)
     ev = Evaluator(z)
@@ -257,23 +283,22 @@ def modal_mechanics(scene: Scene, tab: QuadratureTables, level: str, q, qd, thd,
     xd = ca.vertcat(thd, qd)
     M = ca.SX(N + 1, N + 1)
     for i in range(N + 1):
-        dT = en.kinetic.derivative(rates[i])
         for j in range(i + 1):
-            M[i, j] = M[j, i] = ev(dT.derivative(rates[j]))
+            M[i, j] = M[j, i] = _terms(en.kinetic, lambda T: ev(T.derivative(rates[i]).derivative(rates[j])))
     if N <= EXPLICIT_VELOCITY_TERMS_MAX_MODES:
-        h = ca.vertcat(*[_grouped(ev, _velocity_terms(en.kinetic, N, r), N) for r in range(N + 1)])
+        h = _terms(en.kinetic, lambda T: ca.vertcat(*[_grouped(ev, _velocity_terms(T, N, r), N)
+                                                      for r in range(N + 1)]))
     else:
         h = ca.jtimes(ca.mtimes(M, xd), q, qd) - ca.vertcat(0, ca.gradient(0.5 * ca.dot(xd, ca.mtimes(M, xd)), q))
     M[0, 0] += I_H
-    pay = scene.payload
-    if pay.inertia > 0 and level == "NL4":            # ½ J_M omega², omega = theta_dot + d/dt asin(φ'(1)·q)
+    if ends.has_inertia and level == "NL4":           # ½ J_M omega², omega = theta_dot + d/dt asin(φ'(1)·q)
         slope = ca.dot(ca.DM(tab.dphi_tip), q)
         a = ca.vertcat(1, ca.DM(tab.dphi_tip) / ca.sqrt(1 - slope**2))   # d omega / d xd
-        M += pay.inertia * ca.mtimes(a, a.T)
-        h += pay.inertia * a * ca.jtimes(ca.dot(a, xd), q, qd)          # Kane's form (omega is integrable)
+        M += ends.inertia * ca.mtimes(a, a.T)
+        h += ends.inertia * a * ca.jtimes(ca.dot(a, xd), q, qd)          # Kane's form (omega is integrable)
     T = 0.5 * ca.dot(xd, ca.mtimes(M, xd))
-    U = EI * ev(en.potential)
-    grad_U = EI * ca.vertcat(*[ev(en.potential.derivative(i)) for i in range(N)])
+    U = EI * _terms(en.potential, ev)
+    grad_U = EI * ca.vertcat(*[_terms(en.potential, lambda V: ev(V.derivative(i))) for i in range(N)])
     l = scene.arm.length
     return Mechanics(T=T, U=U, M=M, h=h, grad_U=grad_U, tip_deflection=l * ca.dot(ca.DM(tab.phi_tip), q),
                      tip_shortening=ev(en.tip_shortening), max_slope_sq=max_slope_sq(tab, q))

@@ -55,8 +55,7 @@ def assert_close(a, b, what):
     np.testing.assert_allclose(a, b, rtol=0, atol=RTOL * scale, err_msg=what)
 
 
-def check_forms_agree(scene, seed: int = 0):
-    modal, quad = build_model(scene, form="modal"), build_model(scene, form="quadrature")
+def check_models_agree(modal, quad, seed: int = 0):
     assert modal.state_names == quad.state_names and modal.output_names == quad.output_names
     for got, want, name in zip(modal.linearization(modal.p), quad.linearization(quad.p), ("M0", "K0")):
         assert_close(got, want, name)
@@ -68,6 +67,11 @@ def check_forms_agree(scene, seed: int = 0):
         for k, name in enumerate(modal.output_names):     # each output on its own scale
             if np.isfinite(y_q[k]):
                 assert abs(y_m[k] - y_q[k]) <= RTOL * abs(y_q[k]) + 1e-300, (name, y_m[k], y_q[k])
+
+
+def check_forms_agree(scene, seed: int = 0, basis=None):
+    check_models_agree(build_model(scene, form="modal", basis=basis),
+                       build_model(scene, form="quadrature", basis=basis), seed)
 
 
 FAST = [(name, level, N) for name in preset_names() for level in LEVELS for N in (1, 3)]
@@ -119,8 +123,9 @@ def test_nl4_modal_lagrangian_equals_quadrature_lagrangian(N):
         qv, qdv, thdv = x[1:N + 1], x[N + 2:2 * N + 2], x[N + 1]
         T_ref, U_ref = (float(v) for v in f(qv, qdv, thdv))
         z = np.r_[qv, qdv, thdv]
-        assert abs(value(en.kinetic, z) - T_ref) <= RTOL * abs(T_ref)
-        assert abs(scene.arm.EI * value(en.potential, z) - U_ref) <= RTOL * abs(U_ref)
+        ((T_poly, _),), ((U_poly, _),) = en.kinetic, en.potential    # numeric ends: one term of coefficient 1
+        assert abs(value(T_poly, z) - T_ref) <= RTOL * abs(T_ref)
+        assert abs(scene.arm.EI * value(U_poly, z) - U_ref) <= RTOL * abs(U_ref)
 
 
 def value(p: Polynomial, z: np.ndarray):
@@ -176,3 +181,59 @@ def test_polynomial_algebra():
     np.testing.assert_allclose(value(a.inner(a, w), z), w @ value(a, z) ** 2, rtol=1e-14)
     np.testing.assert_allclose(value(a.integral(w), z), w @ value(a, z), rtol=1e-14)
     assert len(b - b) == 0
+
+
+@pytest.mark.parametrize("level,N", [(level, N) for level in LEVELS for N in (1, 3)])
+def test_forms_agree_on_another_scenes_modes(level, N):
+    """On another scene's modes (a Ritz basis, the payload and root spring then parameters of p) both forms are
+    still the same Lagrangian: a payload mass, rotary inertia and root spring unlike the basis's."""
+    basis = every_term_scene(N, level)
+    scene = (basis.replace("payload.mass", 1.7 * basis.payload.mass)
+             .replace("payload.inertia", 0.4 * basis.payload.inertia).replace("root.K_e", 9.0))
+    check_forms_agree(scene, basis=basis)
+
+
+@pytest.mark.parametrize("level", [*LEVELS, "NLX"])
+def test_a_model_on_its_own_modes_is_the_exact_model(level):
+    """With the scene itself as basis, the parametric end conditions take the scene's values: the exact model
+    to round-off (1e-12 as above), in every form of the level."""
+    scene = every_term_scene(2, level) if level != "NLX" else every_term_scene(2).with_model(shortening="exact")
+    for form in ("modal", "quadrature") if level != "NLX" else ("quadrature",):
+        check_models_agree(build_model(scene, form=form, basis=scene), build_model(scene, form=form))
+
+
+def test_scenes_on_one_basis_share_one_function():
+    """The point of a basis: scenes differing in payload or root K_e share one Function (each is a structure of
+    its own on its own modes); a basis of another structure is refused, naming the field."""
+    basis = load_scene("em-Ke0.2")
+    heavy, stiff = basis.replace("payload.mass", 0.05), basis.replace("root.K_e", 0.25)
+    assert build_model(heavy, basis=basis).ode is build_model(stiff, basis=basis).ode
+    assert build_model(heavy).ode is not build_model(stiff).ode
+    for other in (basis.replace("arm.length", 1.2), load_scene("em-cantilever"), basis.with_model(modes=2)):
+        with pytest.raises(SceneError, match="^basis"):
+            build_model(heavy, basis=other)
+
+
+@pytest.mark.parametrize("field,value", [("payload.mass", 0.1), ("root.K_e", 0.26), ("root.K_e", 0.14)])
+def test_ritz_frequencies_on_another_basis_bound_and_converge_to_the_exact(field, value):
+    """Physics of the Ritz basis, against the characteristic equation of the exact modes (model.modes): the
+    hub-locked frequencies of em-Ke0.2's modes used for a scene of another payload or root spring are upper
+    bounds of the exact ones (Rayleigh-Ritz), and the first one's error shrinks with the modes, to <= 1e-3
+    relative at 3 (measured 2.0e-6 / 4.7e-4 / 8.9e-4 at 3 modes: the error the robust samples of such a band
+    carry, against the 1.25 % frequency steps between them; the spring's natural root condition is what the
+    basis represents worst)."""
+    from model.modal import hub_locked_omega
+    from model.modes import frequency_parameters
+    errors = []
+    for N in (2, 3, 4):
+        basis = load_scene("em-Ke0.2").with_model(modes=N)
+        scene = basis.replace(field, value)
+        M0, K0 = (np.array(a)[1:, 1:] for a in build_model(scene, basis=basis).linearization(
+            build_model(scene, basis=basis).p))
+        ritz = np.sqrt(np.sort(np.linalg.eigvals(np.linalg.solve(M0, K0)).real))
+        arm = scene.arm
+        exact = hub_locked_omega(frequency_parameters(N, scene.root.K_e, scene.payload.mass / arm.mass),
+                                 arm.EI, arm.rho, arm.length)
+        assert np.all(ritz >= exact * (1 - 1e-10)), (N, ritz, exact)
+        errors.append(ritz[0] / exact[0] - 1)
+    assert errors[0] > errors[1] > errors[2] and errors[1] <= 1e-3, errors
