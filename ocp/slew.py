@@ -32,7 +32,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from model.dynamics import build_model
 from model.compiled import compiler
 from model.errors import InfeasibleSlew, InputError, SolverFailed
 from model.scene import Scene
@@ -46,7 +45,8 @@ from ocp.shaping import make_shaper
 from ocp.bands import INSENSITIVITY_LEVEL
 from ocp.minimum_time import minimum_time_slew, rigid_minimum_time
 from ocp.slew_result import SlewResult, check_band, verify_slew
-from ocp.slew_setup import guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_scenes
+from ocp.slew_setup import (guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_models,
+                             sample_scenes)
 from ocp.transcription import Options, SlewRequest, transcribe
 from ocp.verify import LIMIT_RTOL, exceeds, verify
 
@@ -271,7 +271,7 @@ def _solve(slew: _Slew, K: int, degree: int, prev: CollocationSolution | None):
     """(solution, nominal model, the rigid design's vibration energy at T on it [J]) of one solve on the mesh
     (K, degree), warm-started from ``prev`` (else the rigid design)."""
     log.info(f"optimal slew: building the NLP (K = {K}, degree {degree}, {len(slew.samples)} sample(s))")
-    models = tuple(build_model(s) for s in slew.samples)
+    models = sample_models(slew.samples, slew.band)
     request = slew.request
     tr = transcribe(models, Options(K=K, degree=degree, scheme=slew.scheme, hold=slew.hold,
                                     worst_case=slew.worst_case and len(models) > 1,

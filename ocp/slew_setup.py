@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from model.analysis import drive_modes, residual_gramian
-from model.dynamics import build_model
+from model.dynamics import Model, build_model
 from model.errors import FlexarmError, InputError
 from model.scene import Scene
 from model.simulate import simulate
@@ -195,6 +195,23 @@ def sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[Sc
                                                                           for n, (lo, hi) in band.items()])]
         out += frequency_fill(scene, band, out)
     return out
+
+
+SHAPE_FIELDS = ("payload.mass", "payload.inertia", "root.K_e")
+"""Scene fields that change the arm's hub-locked mode shapes, so that each value is a model structure of its own."""
+
+
+def sample_models(samples: list[Scene], band: dict) -> tuple[Model, ...]:
+    """The models of a robust slew's samples (the nominal first). Over a band of a SHAPE_FIELDS field every sample
+    takes the nominal's modes as its Ritz basis (``build_model(..., basis=)``): one structure, so the NLP
+    evaluates one Function (compiled, by its many instances) for all of them, where exact modes made each sample a
+    structure of its own in the virtual machine (em-Ke0.2, EI +-20 %, payload 0..0.1 kg, K_e +-30 %: 50 of 74,
+    ~6.5 s an Ipopt iteration). The basis costs the samples <= 1e-3 of their first frequency at 3 modes
+    (tests/test_modal_form.py), against the ROBUST_FREQUENCY_STEP between them; the nominal is exact, and the
+    verification and the band checks simulate every scene on its own modes."""
+    if not any(name in SHAPE_FIELDS for name in band):
+        return tuple(build_model(s) for s in samples)
+    return tuple(build_model(s, basis=samples[0]) for s in samples)
 
 
 def _at(scene: Scene, values: dict[str, float]) -> Scene:

@@ -83,7 +83,7 @@ import casadi as ca
 import numpy as np
 
 from model import motor
-from model.dynamics import PARAM_NAMES, Model, structure_key
+from model.dynamics import PARAM_NAMES, Model
 from model.errors import InputError
 
 from .collocation import collocation_tables
@@ -274,7 +274,7 @@ class Transcription:
 
         L_points, functions = 0, {}
         for s, m in enumerate(self.models):
-            key = structure_key(m.scene)
+            key = m.ode                                # one block a model structure (its shared Functions)
             if key not in functions:
                 functions[key] = point_functions(m, o.free_time, o.state_bounds, o.implicit)
             point, knot, kinds = functions[key]
@@ -516,11 +516,12 @@ _TRANSCRIPTIONS: OrderedDict = OrderedDict()
 def transcribe(models, opts: Options) -> Transcription:
     """The (cached) transcription of ``models`` (one Model or a sequence of sample Models) with ``opts``.
 
-    The cache key is the models' structure (``model.dynamics.structure_key``) and ``opts``: scenes that differ
-    only in parameters of ``p`` share one built NLP. The CACHE_SIZE most recently used are kept.
+    The cache key is the models' structure (their ``ode`` Functions, one a structure: ``model.dynamics``) and
+    ``opts``: scenes that differ only in parameters of ``p`` share one built NLP. The CACHE_SIZE most recently used
+    are kept.
     """
     models = (models,) if isinstance(models, Model) else tuple(models)
-    key = (tuple(structure_key(m.scene) for m in models), opts)
+    key = (tuple(m.ode for m in models), opts)
     tr = _TRANSCRIPTIONS.pop(key, None)
     _TRANSCRIPTIONS[key] = tr = tr if tr is not None else Transcription(models, opts)
     while len(_TRANSCRIPTIONS) > CACHE_SIZE:

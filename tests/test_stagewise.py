@@ -49,15 +49,21 @@ def _close(a, b):
     # samples of two model structures (a payload changes the mode shapes): two point blocks
     dict(scene="em-Ke0.2", modes=1, robust="payload.mass", opts=dict(K=3, degree=2, scheme="legendre",
                                                                      worst_case=True, free_time=True)),
+    # the same samples on the nominal's modes (``ocp.slew_setup.sample_models``): one structure, one point block
+    dict(scene="em-Ke0.2", modes=1, robust="payload.mass", basis=True,
+         opts=dict(K=3, degree=2, scheme="legendre", worst_case=True)),
 ])
 def test_stagewise_derivatives_equal_casadi_ad(case):
     scene = load_scene(case["scene"]).with_model(modes=case["modes"])
-    models = [build_model(scene)]
+    basis = scene if case.get("basis") else None
+    models = [build_model(scene, basis=basis)]
     if case.get("robust") is True:
         models.append(build_model(scene.replace("arm.EI", 1.1 * scene.arm.EI)))
     elif case.get("robust"):
-        models.append(build_model(scene.replace(case["robust"], 0.05)))
+        models.append(build_model(scene.replace(case["robust"], 0.05), basis=basis))
     tr = Transcription(tuple(models), Options(**case["opts"], compiled=False))
+    points = [b for b in tr.blocks.blocks if b.fn.name() == "point"]
+    assert len(points) == (2 if isinstance(case.get("robust"), str) and basis is None else 1)
     ref = _reference(tr)
     rng = np.random.default_rng(1)
     x = rng.uniform(-1, 1, tr.n_var)
