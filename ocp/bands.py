@@ -13,7 +13,7 @@ from model.compiled import compiler
 from model.dynamics import Model, build_model, structure_key
 from model.errors import SimulationFailed
 from model.scene import Scene
-from model.simulate import AUTO_COMPILE_INSTRUCTIONS, DriveSignal, simulate
+from model.simulate import AUTO_COMPILE_INSTRUCTIONS, DriveSignal, Trajectory, simulate
 from ocp.parallel import fork_map
 from ocp.verify import high_fidelity, residual_metrics
 
@@ -92,15 +92,41 @@ def compile_band_ahead(scene: Scene, points: int) -> None:
         simulate_batch([model, model], [rest, rest], 1e-3, t_out=np.array([0.0, 1e-3]), compiled=True)
 
 
+def simulate_group(models: list[Model], signal: DriveSignal, t_end: float, t_out: np.ndarray,
+                   rtol: float = 1e-8, atol: float = 1e-10) -> list[Trajectory]:
+    """The Trajectories of ``signal`` from rest over [0, t_end] [s] (at the times ``t_out``) on ``models``, which
+    share one structure: integrated as stacked systems (``model.batch``, BATCH_SIZE at most a batch; a case's
+    error is of the order of its own run's; a failing batch is simulated case by case), compiled as
+    ``compile_mode`` says for the group's size."""
+    compiled = compile_mode(models[0], len(models))
+    out = []
+    for start in range(0, len(models), BATCH_SIZE):
+        chunk = models[start:start + BATCH_SIZE]
+        try:
+            if len(chunk) < 2 or signal.hold != "linear":
+                raise SimulationFailed("simulated alone")
+            out += simulate_batch(chunk, [signal] * len(chunk), t_end, t_out=t_out, rtol=rtol, atol=atol,
+                                  compiled=compiled is True)
+        except SimulationFailed:
+            out += [simulate(m, signal, t_end, t_out=t_out, rtol=rtol, atol=atol, compiled=compiled) for m in chunk]
+    return out
+
+
 def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, points: int = 41,
                 random_points: int = 0, high_fidelity_check: bool = False, seed: int = 0,
                 rtol: float = 1e-8, atol: float = 1e-10) -> BandCheck:
-    """The residual amplitude [m] of ``signal`` at every point of ``band_points(scene, band, ...)``, each point's
-    scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does. Points that share a model
-    structure (a band of EI, hub inertia or motor constants: parameters of one built model) are integrated as one
-    stacked system (``model.batch``, up to BATCH_SIZE a batch; a case's error is of the order of its own run's,
-    and a failing batch is simulated point by point), compiled as ``compile_mode`` says for the group's size."""
-    values = band_points(scene, band, points, random_points, seed)
+    """The residual amplitude [m] of ``signal`` at every point of ``band_points(scene, band, ...)``
+    (``check_points``)."""
+    return check_points(scene, signal, T, theta_T, band, band_points(scene, band, points, random_points, seed),
+                        high_fidelity_check, rtol, atol)
+
+
+def check_points(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict, values: np.ndarray,
+                 high_fidelity_check: bool = False, rtol: float = 1e-8, atol: float = 1e-10) -> BandCheck:
+    """The residual amplitude [m] of ``signal`` at the points ``values`` (n, len(band)) of ``band``, each point's
+    scene (or its ``high_fidelity`` version) simulated over [0, 2T] as ``verify`` does, on its own modes. Points
+    that share a model structure (a band of EI, hub inertia or motor constants: parameters of one built model) are
+    simulated together (``simulate_group``)."""
     scenes = []
     for row in values:
         s = scene
@@ -114,19 +140,9 @@ def verify_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, ban
         groups.setdefault(structure_key(s), []).append(k)
     residual = np.full(len(scenes), np.nan)
     for members in groups.values():
-        compiled = compile_mode(build_model(scenes[members[0]]), len(members))
-        for start in range(0, len(members), BATCH_SIZE):
-            chunk = members[start:start + BATCH_SIZE]
-            try:
-                if len(chunk) < 2 or signal.hold != "linear":
-                    raise SimulationFailed("simulated alone")
-                trajs = simulate_batch([build_model(scenes[k]) for k in chunk], [signal] * len(chunk), t_end,
-                                       t_out=t_out, rtol=rtol, atol=atol, compiled=compiled is True)
-            except SimulationFailed:
-                trajs = [simulate(scenes[k], signal, t_end, t_out=t_out, rtol=rtol, atol=atol, compiled=compiled)
-                         for k in chunk]
-            for k, traj in zip(chunk, trajs):
-                residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
+        trajs = simulate_group([build_model(scenes[k]) for k in members], signal, t_end, t_out, rtol, atol)
+        for k, traj in zip(members, trajs):
+            residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
     return BandCheck(tuple(band), values, residual, "high_fidelity" if high_fidelity_check else "same")
 
 

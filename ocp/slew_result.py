@@ -11,7 +11,7 @@ import numpy as np
 
 from model.scene import Scene
 from model.simulate import DriveSignal
-from ocp.bands import verify_band
+from ocp.bands import BandCheck, band_points, check_points
 from ocp.collocation import CollocationSolution
 from ocp.inverse import rigid_design
 from ocp.parallel import fork_map
@@ -160,15 +160,21 @@ def _nanmax(*arrays) -> float | None:
 
 
 def check_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band: dict) -> dict:
-    """A robust slew's dense checks of its ``band`` ({field: (lo, hi)}), made in parallel: {"same": the scene's
-    (BAND_POINTS a field; for several fields also BAND_RANDOM_POINTS random points), "high_fidelity": the
-    high-fidelity scene's (HIFI_BAND_POINTS a field, and as many random points)} (``ocp.bands.BandCheck`` each)."""
+    """A robust slew's dense checks of its ``band`` ({field: (lo, hi)}): {"same": the scene's (BAND_POINTS a
+    field; for several fields also BAND_RANDOM_POINTS random points), "high_fidelity": the high-fidelity scene's
+    (HIFI_BAND_POINTS a field, and as many random points)} (``ocp.bands.BandCheck`` each). Made in parallel in
+    pieces of a field's count of points (the high-fidelity ones first, the longer), so that both cores stay busy
+    where the points are many structures (a payload or root band: em-Ke0.2's three fields, 232 -> ~150 s)."""
     random = BAND_RANDOM_POINTS if len(band) > 1 else 0
-    checks = {"same": (BAND_POINTS, random, False),
-              "high_fidelity": (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0, True)}
-    return dict(zip(checks, fork_map(
-        lambda c: verify_band(scene, signal, T, theta_T, band, c[0], c[1], high_fidelity_check=c[2]),
-        checks.values())))
+    checks = {"high_fidelity": (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0),
+              "same": (BAND_POINTS, random)}
+    values = {kind: band_points(scene, band, points, extra) for kind, (points, extra) in checks.items()}
+    pieces = [(kind, slice(start, start + checks[kind][0]))
+              for kind in checks for start in range(0, len(values[kind]), checks[kind][0])]
+    parts = fork_map(lambda piece: check_points(scene, signal, T, theta_T, band, values[piece[0]][piece[1]],
+                                                high_fidelity_check=piece[0] == "high_fidelity").residual, pieces)
+    residual = {kind: np.concatenate([r for (k, _), r in zip(pieces, parts) if k == kind]) for kind in checks}
+    return {kind: BandCheck(tuple(band), values[kind], residual[kind], kind) for kind in ("same", "high_fidelity")}
 
 
 def verify_slew(res: SlewResult, band_check: dict | None = None) -> SlewResult:

@@ -13,7 +13,7 @@ from model.analysis import drive_modes, residual_gramian
 from model.dynamics import Model, build_model
 from model.errors import FlexarmError, InputError
 from model.scene import Scene
-from model.simulate import simulate
+from ocp.bands import simulate_group
 from ocp.collocation import CollocationSolution
 from ocp.inverse import rigid_design
 from ocp.profiles import make_profile
@@ -65,7 +65,13 @@ def rigid_reference(models, request: SlewRequest, mesh) -> RigidReference:
     t_k = np.linspace(0.0, T, K + 1)
     t_c = ((np.arange(K)[:, None] + mesh.tau[None, :]) * (T / K)).ravel()
     t_out = np.unique(np.r_[np.linspace(0, T, 2001), t_k, t_c])
-    trajs = [simulate(m, design.signal, T, t_out=t_out, p=m.p) for m in models]
+    groups: dict = {}
+    for k, m in enumerate(models):                 # a robust slew's samples: one structure, or one a sample
+        groups.setdefault(m.ode, []).append(k)
+    trajs = [None] * len(models)
+    for members in groups.values():
+        for k, traj in zip(members, simulate_group([models[k] for k in members], design.signal, T, t_out)):
+            trajs[k] = traj
     names = models[0].state_names
     xscale = np.ones(len(names))
     X = np.vstack([tr_.x for tr_ in trajs])
