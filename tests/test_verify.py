@@ -155,3 +155,28 @@ def test_compile_band_ahead_compiles_what_verify_band_then_loads(tmp_path, monke
     signal = rigid_design(scene, make_profile("cycloidal", math.pi / 8, 0.5)).signal
     check = verify_band(scene, signal, 0.5, math.pi / 8, {"arm.EI": (0.9 * scene.arm.EI, 1.1 * scene.arm.EI)}, 11)
     assert np.all(np.isfinite(check.residual))
+
+
+def test_the_band_check_in_pieces_is_the_whole_check(monkeypatch):
+    """``check_band`` simulates its points in pieces over both cores; put together in order they are the checks
+    ``verify_band`` makes in one piece, over two fields with random points (on fewer points than the defaults, so
+    that the pieces are uneven). Not to the bit: a piece batches a point with other points than the whole check
+    does (the payload axis' nominal point joins the EI axis' batch there), and a batch's error is of the order of
+    its integration tolerance (rtol 1e-8: observed 1e-7 relative on the residual, the oscillation's phase error
+    over 2T); 1e-5 keeps clear of that while a point out of place is off by O(1)."""
+    from ocp import slew_result
+    from ocp.bands import verify_band
+    monkeypatch.setattr(slew_result, "BAND_POINTS", 5)
+    monkeypatch.setattr(slew_result, "BAND_RANDOM_POINTS", 6)
+    monkeypatch.setattr(slew_result, "HIFI_BAND_POINTS", 1)
+    scene = load_scene("em-Ke0.2").with_model(modes=1)
+    T, theta_T = 0.5, math.pi / 8
+    band = {"arm.EI": (0.9 * scene.arm.EI, 1.1 * scene.arm.EI), "payload.mass": (0.0, 0.02)}
+    signal = rigid_design(scene, make_profile("cycloidal", theta_T, T)).signal
+    checks = slew_result.check_band(scene, signal, T, theta_T, band)
+    wholes = {"same": verify_band(scene, signal, T, theta_T, band, 5, 6),
+              "high_fidelity": verify_band(scene, signal, T, theta_T, band, 1, 1, high_fidelity_check=True)}
+    for kind, whole in wholes.items():
+        assert checks[kind].which == kind and checks[kind].residual.size == whole.residual.size
+        np.testing.assert_array_equal(checks[kind].values, whole.values)
+        np.testing.assert_allclose(checks[kind].residual, whole.residual, rtol=1e-5, atol=0)
