@@ -328,7 +328,9 @@ def _refined_solve(slew: _Slew, meshes: list[tuple[int, int]], refine: bool, max
 
 
 def _simulated_energy_at_T(model, signal: DriveSignal, T: float) -> float:
-    traj = simulate(model, signal, T, t_out=np.array([0.0, T]))
+    """The vibration energy [J] at T of ``signal`` re-simulated on ``model`` (compiled as ``simulate``'s "auto"
+    says: the library the slew's checks compile for the scene serves here too)."""
+    traj = simulate(model, signal, T, t_out=np.array([0.0, T]), compiled="auto")
     return float(traj["vibration_energy"][-1])
 
 
