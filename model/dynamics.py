@@ -64,11 +64,11 @@ def structure_key(scene: Scene) -> Scene:
         model=dataclasses.replace(scene.model, damping=0.0))
 
 
-def _basis_key(scene: Scene) -> Scene:
+def _basis_key(scene: Scene, rotary: bool) -> Scene:
     """``structure_key`` with the payload and a spring root's K_e canonical too: the structure of a model on
-    another scene's modes."""
+    another scene's modes (``rotary``: with the payload's rotary inertia term, whose NL4 form is not polynomial)."""
     key = structure_key(scene)
-    return dataclasses.replace(key, payload=Payload(),
+    return dataclasses.replace(key, payload=Payload(inertia=1.0 if rotary else 0.0),
                                root=dataclasses.replace(key.root, K_e=key.root.K_e if key.root.clamped else 1.0))
 
 
@@ -137,8 +137,9 @@ def build_model(scene: Scene, form: str = "auto", basis: Scene | None = None) ->
 
     basis: a scene of the same structure but for its payload and root K_e, whose hub-locked modes become the
     scene's Ritz basis (default: the scene's own modes, exact). The scene's payload mass, inertia and K_e are then
-    parameters of p, so every scene on one basis shares one Function (with every payload and spring term kept).
-    On its own modes such a model is the exact one to round-off. A rigid arm has no modes: basis is ignored.
+    parameters of p, so every scene on one basis shares one Function (with the payload mass and spring terms kept
+    whatever their value, the payload's rotary term where the scene or the basis has a rotary inertia). On its own
+    modes such a model is the exact one to round-off. A rigid arm has no modes: basis is ignored.
     """
     if form not in FORMS:
         raise SceneError("form", form, f"must be one of {FORMS}")
@@ -149,11 +150,12 @@ def build_model(scene: Scene, form: str = "auto", basis: Scene | None = None) ->
         form = preferred_form(level, scene.model.modes)
     if basis is None or scene.model.rigid:
         structure = _build_structure(structure_key(scene), form)
-    elif _basis_key(basis) != _basis_key(scene):
+    elif _basis_key(basis, False) != _basis_key(scene, False):
         raise SceneError("basis", basis.name, f"differs from scene {scene.name} in more than its payload and "
                          "root K_e (arm, hub, attachment, clamped or spring root, fidelity and drive must agree)")
     else:
-        structure = _build_structure(_basis_key(scene), form, _mode_parameters(basis))
+        rotary = scene.payload.inertia > 0 or basis.payload.inertia > 0
+        structure = _build_structure(_basis_key(scene, rotary), form, _mode_parameters(basis))
     return dataclasses.replace(structure, scene=scene, p=parameter_vector(scene))
 
 
@@ -235,7 +237,8 @@ def _flexible_model(scene: Scene, p, P, form: str, basis: tuple[float, float, fl
     N = fid.modes
     modes = mode_set(N, *(basis or _mode_parameters(scene)))
     ends = (EndConditions.of_scene(scene) if basis is None else
-            EndConditions(P["payload_mass"], P["payload_inertia"], P["K_e"], scene.root.clamped, symbolic=True))
+            EndConditions(P["payload_mass"], P["payload_inertia"], P["K_e"], scene.root.clamped, has_mass=True,
+                          has_inertia=scene.payload.inertia > 0))
     tab = quadrature_tables(modes)
     level = fid.level
     q, qd, thd = ca.SX.sym("q", N), ca.SX.sym("q_dot", N), ca.SX.sym("theta_dot")

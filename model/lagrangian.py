@@ -38,27 +38,21 @@ tests/test_nlx_fast.py holds both to these figures."""
 @dataclass(frozen=True)
 class EndConditions:
     """The arm's end conditions as the energies use them: payload mass [kg] and rotary inertia [kg m^2] at the tip,
-    root stiffness K_e = K_t l / EI [-]. Numbers (``of_scene``: the scene's own; a term whose number is 0 is left
-    out) or SX parameters (``symbolic``: every term kept, so that scenes of any payload share the equations).
-    A clamped root has no spring term either way (``clamped``)."""
+    root stiffness K_e = K_t l / EI [-], each a number (``of_scene``: the scene's own) or an SX parameter (a model
+    on another scene's modes), and which terms exist: ``has_mass``, ``has_inertia`` (a payload term whose value is
+    a number 0 is left out), ``clamped`` (no root spring)."""
 
     mass: float | ca.SX
     inertia: float | ca.SX
     K_e: float | ca.SX
     clamped: bool
-    symbolic: bool = False
+    has_mass: bool
+    has_inertia: bool
 
     @classmethod
     def of_scene(cls, scene: Scene) -> "EndConditions":
-        return cls(scene.payload.mass, scene.payload.inertia, scene.root.K_e, scene.root.clamped)
-
-    @property
-    def has_mass(self) -> bool:
-        return self.symbolic or self.mass > 0
-
-    @property
-    def has_inertia(self) -> bool:
-        return self.symbolic or self.inertia > 0
+        pay, root = scene.payload, scene.root
+        return cls(pay.mass, pay.inertia, root.K_e, root.clamped, pay.mass > 0, pay.inertia > 0)
 
 
 @dataclass(frozen=True)
@@ -82,8 +76,9 @@ class Mechanics:
 class Energies:
     """Symbolic energies [J] of one configuration: kinetic T (hub + arm + payload), potential U (arm + root),
     and the kinetic energy's ingredients: velocities (2, n) [m/s] of n mass points (arm quadrature nodes, then the
-    payload) in arm-frame components, their masses (n,) [kg] (DM, or SX with a symbolic payload), and the rotary-inertia rates (k,) [rad/s] with their
-    inertias (k,) [kg m^2] (hub, then payload), so that T = ½ Σ m |V|² + ½ Σ J ω²."""
+    payload) in arm-frame components, their masses (n,) [kg] (DM, or SX with a parametric payload), and the
+    rotary-inertia rates (k,) [rad/s] with their inertias (k,) [kg m^2] (hub, then payload), so that
+    T = ½ Σ m |V|² + ½ Σ J ω²."""
 
     T: ca.SX
     U: ca.SX

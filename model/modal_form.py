@@ -184,7 +184,7 @@ class ModalEnergies:
     """The energies of one mode set and scene structure as sums of Polynomials in z = [q, q_dot, theta_dot], each
     term (polynomial, coefficient): kinetic [J] of the arm and the tip mass (and, for LIN, of the payload's
     linearised rotation), without the hub; potential U/EI [1/m] (curvature and root spring; U = EI * potential);
-    tip_shortening u(l) [m]. With numeric end conditions each sum is one term of coefficient 1; with symbolic ones
+    tip_shortening u(l) [m]. With numeric end conditions each sum is one term of coefficient 1; with parametric ones
     the payload's and the root spring's terms carry their SX parameter."""
 
     n_modes: int
