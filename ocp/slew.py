@@ -45,8 +45,8 @@ from ocp.shaping import make_shaper
 from ocp.bands import INSENSITIVITY_LEVEL
 from ocp.minimum_time import minimum_time_slew, rigid_minimum_time
 from ocp.slew_result import SlewResult, check_band, verify_slew
-from ocp.slew_setup import (guess_from_solution, optimisation_scene, rigid_reference, robust_band, sample_models,
-                             sample_scenes)
+from ocp.slew_setup import (guess_from_solution, on_nominal_modes, optimisation_scene, rigid_reference, robust_band,
+                             sample_models, sample_scenes, sample_values)
 from ocp.transcription import Options, SlewRequest, transcribe
 from ocp.verify import LIMIT_RTOL, exceeds, verify
 
@@ -192,6 +192,8 @@ def _result(slew: _Slew, done: _Refined, notes: list[str], verify_result: bool =
                      sol.solve_time_s, done.total_solve_time_s, sol.objective, sol, done.K, done.degree, slew.scheme,
                      slew.hold, slew.optimisation_scene, slew.electrical_choice, r.umax, r.imax,
                      refinements=done.history, note="; ".join(notes + done.notes), robust=slew.band or None,
+                     robust_samples=sample_values(slew.samples, slew.band) if slew.band else (),
+                     robust_modes=("nominal" if on_nominal_modes(slew.band) else "own") if slew.band else None,
                      mesh_resolved=done.mesh_resolved)
     return verify_slew(res) if verify_result else res
 

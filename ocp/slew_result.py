@@ -40,7 +40,9 @@ class SlewResult:
     rigid_residual: the rigid cycloidal design's residual amplitude [m] on the same and the high-fidelity
     scene (rigid_verification: its Verifications, rigid_signal: its drive); mismatch: collocation-vs-simulation
     differences at the knots; refinements: (K, E_col, E_sim) per solve; note: fallbacks and choices made;
-    robust: the {field: (lo, hi)} band of a robust slew or None;
+    robust: the {field: (lo, hi)} band of a robust slew or None; robust_samples: its optimisation samples'
+    values of the band's fields ({field: value} each, the nominal first) and robust_modes the modes they were
+    modelled on ("own", or "nominal": ``ocp.slew_setup.sample_models``);
     mesh_resolved: False when the mesh refinement stopped at its limits with the re-simulation still disagreeing;
     band_check: a robust slew's dense check of its band, {"same": BandCheck, "high_fidelity": BandCheck};
     minimum_time: a minimum-time slew's times [s] (``ocp.slew.verified_minimum_time``), None otherwise.
@@ -73,6 +75,8 @@ class SlewResult:
     refinements: list = field(default_factory=list)
     note: str = ""
     robust: dict | None = None
+    robust_samples: tuple = ()
+    robust_modes: str | None = None
     mesh_resolved: bool = True
     band_check: dict = field(default_factory=dict)
     minimum_time: dict | None = None
@@ -144,6 +148,9 @@ class SlewResult:
         for key, v in self.verification.items():
             out[key] = v.to_dict()
             out[f"{key}_residual_fraction_of_rigid"] = self.residual_fraction(key)
+        if self.robust:
+            out["robust_samples"] = {"count": len(self.robust_samples), "modes": self.robust_modes,
+                                     "values": list(self.robust_samples)}
         if self.band_check:
             out["band_check"] = {k: v.to_dict() for k, v in self.band_check.items()}
         if self.minimum_time is not None:

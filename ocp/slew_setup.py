@@ -215,9 +215,20 @@ def sample_models(samples: list[Scene], band: dict) -> tuple[Model, ...]:
     ~6.5 s an Ipopt iteration). The basis costs the samples <= 1e-3 of their first frequency at 3 modes
     (tests/test_modal_form.py), against the ROBUST_FREQUENCY_STEP between them; the nominal is exact, and the
     verification and the band checks simulate every scene on its own modes."""
-    if not any(name in SHAPE_FIELDS for name in band):
+    if not on_nominal_modes(band):
         return tuple(build_model(s) for s in samples)
     return tuple(build_model(s, basis=samples[0]) for s in samples)
+
+
+def on_nominal_modes(band: dict) -> bool:
+    """Whether ``sample_models`` builds the samples of ``band`` on the nominal's modes (a SHAPE_FIELDS field)."""
+    return any(name in SHAPE_FIELDS for name in band)
+
+
+def sample_values(samples: list[Scene], band: dict) -> tuple[dict[str, float], ...]:
+    """Each sample's values of the band's fields ({dotted field: value}, SI units), in the samples' order."""
+    return tuple({name: float(getattr(getattr(s, name.partition(".")[0]), name.partition(".")[2]))
+                  for name in band} for s in samples)
 
 
 def _at(scene: Scene, values: dict[str, float]) -> Scene:

@@ -129,6 +129,10 @@ def test_a_robust_slew_over_the_payload_keeps_the_nominal_quiet():
     rigid = baselines(scene, theta_T, T, 24.0, 10.0)["rigid"]
     check = verify_band(scene, robust.signal, T, theta_T, {"payload.mass": (0.0, 0.1)}, 41)
     assert check.worst <= 0.05 * _residual(scene, rigid.signal, T, theta_T), check.residual
+    samples = robust.to_dict()["robust_samples"]          # the result says what it was optimised on
+    masses = [v["payload.mass"] for v in samples["values"]]
+    assert samples["modes"] == "nominal" and samples["count"] == len(masses) >= 9
+    assert masses[0] == 0.0 and max(masses) == pytest.approx(0.1)
 
 
 @pytest.mark.slow

@@ -88,6 +88,7 @@ def test_negative_minimum_time_slew_matches_the_positive_one(one_mode):
 def test_negative_robust_slew_rests_at_theta_T_at_every_sample(one_mode):
     scene = one_mode.with_model(inductance=False)
     res = optimal_slew(scene, THETA, T, 24.0, 10.0, K=40, refine=False, robust={"arm.EI": 0.1}, verify_result=False)
+    assert res.robust_modes == "own" and res.robust_samples[0] == {"arm.EI": scene.arm.EI}   # EI: a parameter
     for factor in (0.9, 1.0, 1.1):
         v = verify(scene.replace("arm.EI", scene.arm.EI * factor), res.signal, T, THETA)
         assert v.metrics.theta_rest == pytest.approx(THETA, abs=ANGLE_RTOL * abs(THETA)), factor
