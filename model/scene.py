@@ -214,6 +214,14 @@ class Scene:
         return (h.inertia + a.rho * (l**3 / 3 + R * l**2 * c + R**2 * l)
                 + m.mass * (l**2 + 2 * R * l * c + R**2) + m.inertia)
 
+    def value(self, dotted: str) -> Any:
+        """One field's value by its dotted name ("arm.EI", "root.K_e", ...); SceneError for a name that is not a
+        field."""
+        table, _, key = dotted.partition(".")
+        if table not in TABLES or key not in {f.name for f in fields(TABLES[table])}:
+            raise SceneError(dotted, None, "unknown scene field")
+        return getattr(getattr(self, table), key)
+
     def replace(self, dotted: str, value: Any) -> "Scene":
         """A copy with one field changed by its dotted name ("arm.EI", "root.K_e", ...), validated."""
         table, _, key = dotted.partition(".")

@@ -54,7 +54,7 @@ def band_points(scene: Scene, band: dict, points: int = 41, random_points: int =
     spaced values of each field from lo to hi (the other fields nominal), then ``random_points`` points drawn
     uniformly in the whole band (all fields varied, generator ``seed``)."""
     names = list(band)
-    nominal = np.array([float(getattr(getattr(scene, n.partition(".")[0]), n.partition(".")[2])) for n in names])
+    nominal = np.array([float(scene.value(n)) for n in names])
     rows = []
     for k, n in enumerate(names):
         for v in np.linspace(*band[n], points):
@@ -214,8 +214,7 @@ def insensitivity_curve(scene: Scene, residual: dict, yardstick: float,
                         band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
     """``insensitivity``'s curves from the residuals {design: (points,) [m]} of ``insensitivity_residual``."""
     field, lo, hi = _band(scene, band)
-    table, _, key = field.partition(".")
-    nominal = float(getattr(getattr(scene, table), key))
+    nominal = float(scene.value(field))
     values = band_points(scene, {field: (lo, hi)}, points)[:, 0]
     factors = values / nominal if nominal else values
     return Insensitivity(field, values, factors, residual, yardstick, INSENSITIVITY_LEVEL * yardstick, (lo, hi))

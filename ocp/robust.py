@@ -68,7 +68,7 @@ def relative_band(nominal: float, rel: float) -> tuple[float, float]:
 
 def _band(scene: Scene, field: str, spec: str, part: str) -> tuple[float, float]:
     """Absolute (lo, hi) of one item; raises ValueError with the reason."""
-    nominal = float(getattr(getattr(scene, field.split(".")[0]), field.split(".")[1]))
+    nominal = float(scene.value(field))
     if ":" in spec:
         lo_text, _, hi_text = spec.partition(":")
         lo, hi = _number(lo_text, part, field), _number(hi_text, part, field)

@@ -11,7 +11,7 @@ import numpy as np
 
 from model.analysis import drive_modes, residual_gramian
 from model.dynamics import Model, build_model
-from model.errors import FlexarmError, InputError
+from model.errors import FlexarmError, InputError, SceneError
 from model.scene import Scene
 from ocp.bands import simulate_group
 from ocp.collocation import CollocationSolution
@@ -155,10 +155,9 @@ def robust_band(scene: Scene, robust: dict | None) -> dict[str, tuple[float, flo
     root's K_e) or a value the scene rejects is an InputError naming the field."""
     band = {}
     for name, spec in (robust or {}).items():
-        table, _, key = name.partition(".")
         try:
-            nominal = getattr(getattr(scene, table), key)
-        except AttributeError:
+            nominal = scene.value(name)
+        except SceneError:
             raise InputError(f"robust {name} = {spec!r}: unknown scene field") from None
         if isinstance(nominal, bool) or not isinstance(nominal, (int, float)):
             raise InputError(f"robust {name} = {spec!r}: not a numeric physics field")
@@ -192,8 +191,7 @@ def sample_scenes(scene: Scene, band: dict[str, tuple[float, float]]) -> list[Sc
     (1.8 x ZVD); steps of 2.5 % stay below ZVD everywhere (tests/test_slew.py checks 41 points of the band)."""
     out = [scene]
     for name, (lo, hi) in band.items():
-        table, _, key = name.partition(".")
-        nominal = getattr(getattr(scene, table), key)
+        nominal = scene.value(name)
         out += [scene.replace(name, float(v)) for v in np.linspace(lo, hi, robust_points(scene, name, lo, hi))
                 if not math.isclose(v, nominal, rel_tol=1e-12, abs_tol=0.0)]
     if len(band) > 1:
@@ -227,8 +225,7 @@ def on_nominal_modes(band: dict) -> bool:
 
 def sample_values(samples: list[Scene], band: dict) -> tuple[dict[str, float], ...]:
     """Each sample's values of the band's fields ({dotted field: value}, SI units), in the samples' order."""
-    return tuple({name: float(getattr(getattr(s, name.partition(".")[0]), name.partition(".")[2]))
-                  for name in band} for s in samples)
+    return tuple({name: float(s.value(name)) for name in band} for s in samples)
 
 
 def _at(scene: Scene, values: dict[str, float]) -> Scene:

@@ -74,8 +74,7 @@ def band(scene, spec: dict) -> dict:
     for name, v in spec.items():
         if isinstance(v, str):
             lo, hi = (float(x) for x in v.split(":"))
-            table, _, key = name.partition(".")
-            nominal = getattr(getattr(scene, table), key)
+            nominal = scene.value(name)
             out[name] = (lo * nominal, hi * nominal)
         else:
             out[name] = v

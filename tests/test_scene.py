@@ -267,3 +267,12 @@ def test_cli_unknown_preset_exit_code_2():
     assert res.returncode == 2
     assert "Traceback" not in res.stderr
     assert len([ln for ln in res.stderr.splitlines() if ln.strip()]) == 1
+
+
+def test_value_reads_a_field_by_its_dotted_name_as_replace_writes_it():
+    scene = load_scene("em-Ke0.2")
+    assert scene.value("arm.EI") == scene.arm.EI and scene.value("root.K_e") == scene.root.K_e
+    assert scene.replace("payload.mass", 0.05).value("payload.mass") == 0.05
+    for name in ("arm.mass", "arm", "wing.EI"):          # a property, a table, no table: not fields
+        with pytest.raises(SceneError, match=f"^{name} = None: unknown scene field"):
+            scene.value(name)
