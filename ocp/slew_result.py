@@ -171,7 +171,7 @@ def check_band(scene: Scene, signal: DriveSignal, T: float, theta_T: float, band
     field; for several fields also BAND_RANDOM_POINTS random points), "high_fidelity": the high-fidelity scene's
     (HIFI_BAND_POINTS a field, and as many random points)} (``ocp.bands.BandCheck`` each). Made in parallel in
     pieces of a field's count of points (the high-fidelity ones first, the longer), so that both cores stay busy
-    where the points are many structures (a payload or root band: em-Ke0.2's three fields, 232 -> ~150 s)."""
+    where the points are many structures (a payload or root band: em-Ke0.2's three fields, 232 -> 133 s)."""
     random = BAND_RANDOM_POINTS if len(band) > 1 else 0
     checks = {"high_fidelity": (HIFI_BAND_POINTS, HIFI_BAND_POINTS if random else 0),
               "same": (BAND_POINTS, random)}

@@ -237,3 +237,18 @@ def test_ritz_frequencies_on_another_basis_bound_and_converge_to_the_exact(field
         assert np.all(ritz >= exact * (1 - 1e-10)), (N, ritz, exact)
         errors.append(ritz[0] / exact[0] - 1)
     assert errors[0] > errors[1] > errors[2] and errors[1] <= 1e-3, errors
+
+
+def test_robust_samples_on_the_nominal_modes_keep_their_drive_frequency():
+    """What the robust samples of a payload or root band carry (``ocp.slew_setup.sample_models``): at the corners
+    of em-Ke0.2's three-field band (EI +-20 %, payload 0..0.1 kg, K_e +-30 %; 3 modes), the first drive-connected
+    frequency (free hub, motor) on the nominal's modes is within 1e-3 of the same scene's on its own modes
+    (measured <= 7.8e-4, at K_e x 1.3 with 0.1 kg)."""
+    import itertools
+    from model.analysis import drive_modes
+    nominal = load_scene("em-Ke0.2")
+    for ei, mass, ke in itertools.product((0.8, 1.2), (0.0, 0.1), (0.7, 1.3)):
+        scene = (nominal.replace("arm.EI", ei * nominal.arm.EI).replace("payload.mass", mass)
+                 .replace("root.K_e", ke * nominal.root.K_e))
+        on_nominal, own = (drive_modes(build_model(scene, basis=b)).natural_frequency_hz[0] for b in (nominal, None))
+        assert abs(on_nominal / own - 1) <= 1e-3, (ei, mass, ke, on_nominal, own)
