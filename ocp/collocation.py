@@ -81,8 +81,10 @@ def intervals_for(omegas, T: float, degree: int, scheme: str, phase_tol: float =
     return next((K for K in range(K_min, K_max + 1, 10) if resolved(K)), None)
 
 
-MAX_K = 400
-"""Most collocation intervals of the default mesh and its refinement; beyond, the degree is raised (DEGREES)."""
+MAX_K = 500
+"""Most collocation intervals of the default mesh and its refinement; beyond, the degree is raised (DEGREES). The
+default scene's 48 Hz second mode over 4 s needs K = 490 at degree 5 (``intervals_for``); at K = 400 its optimum
+left 6.6x the residual (0.90 % of the rigid design's against 0.135 %) in the same 6 Ipopt iterations and time."""
 DEGREES = (3, 4, 5)
 """Collocation degrees of the default mesh and its refinement, lowest first."""
 
@@ -92,7 +94,7 @@ def default_mesh(scene: Scene, T: float, degree: int | None = None, scheme: str 
     scene's model resolved to 1e-2 rad of accumulated phase error (``intervals_for``) by the
     fewest intervals (60..max_K) at the lowest degree of DEGREES (or the given ``degree``) that can; K = max_K
     at the highest degree tried and resolved False when none can (the default scene's 48 Hz second mode over
-    4 s needs degree 5 at K = 400: at degree 3 it would take ~3000 intervals). 60 intervals for a rigid model.
+    4 s needs degree 5 at K = 490: at degree 3 it would take 1,250 intervals). 60 intervals for a rigid model.
     A robust slew resolves the first mode only: its samples already span frequency errors far larger than the
     mesh's. The verification refines the mesh where the re-simulation disagrees."""
     if scene.model.rigid:
