@@ -29,16 +29,27 @@ UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current":
          "torque": "N m", "theta_ddot": "rad/s^2"}
 
 
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.set_layout_engine(None)     # else savefig lays the figure out again in a dry draw: 94 -> 67 ms, same bytes
+SINGLE_AXES_MARGINS = {"left": 0.16, "right": 0.97, "bottom": 0.13, "top": 0.91}
+"""Margins of the single-axes figures (7 x 3.6 in, ``_axes``), as fractions of the figure. Fixed rather than
+``tight_layout``, which measures every text in a dry draw: a third of such a figure's time, and the main job draws
+~50. tests/test_report.py checks that every text of each such figure stays inside them, with the widest tick
+labels it finds (a signal of -0.00025, a constant one, scales of 1e-9 and 1e5 with their offset texts)."""
+
+
+def _save(fig, path: Path, tight: bool = True) -> Path:
+    """Write ``fig`` as PNG and close it; ``tight``: lay it out first (figures without fixed margins)."""
+    if tight:
+        fig.tight_layout()
+        fig.set_layout_engine(None)     # else savefig lays the figure out again in a dry draw: 94 -> 67 ms
     fig.savefig(path, dpi=120, pil_kwargs={"compress_level": 1})   # fastest zlib: 0.18 -> 0.15 s, 1.2x bytes
     plt.close(fig)
     return path
 
 
 def _axes(title: str, xlabel: str, ylabel: str):
+    """A single-axes figure with SINGLE_AXES_MARGINS (save it with ``_save(fig, path, tight=False)``)."""
     fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig.subplots_adjust(**SINGLE_AXES_MARGINS)
     ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
     ax.grid(True, alpha=0.3)
     return fig, ax
@@ -53,7 +64,7 @@ def plot_signal(path: Path, signal: DriveSignal, T: float) -> Path:
         ax.plot(t, np.r_[signal.values[:, j], signal.values[-1, j]], label=name)
     ax.axvline(T, color="k", lw=0.8, ls=":")
     ax.legend()
-    return _save(fig, path)
+    return _save(fig, path, tight=False)
 
 
 def plot_runs(path: Path, name: str, runs: dict, T: float, reference: float | None = None) -> Path | None:
@@ -69,7 +80,7 @@ def plot_runs(path: Path, name: str, runs: dict, T: float, reference: float | No
         ax.axhline(reference, color="k", lw=0.8, ls="--", label="target")
     ax.axvline(T, color="k", lw=0.8, ls=":")
     ax.legend()
-    return _save(fig, path)
+    return _save(fig, path, tight=False)
 
 
 def plot_spectrum(path: Path, name: str, runs: dict, T: float, marks: dict) -> Path | None:
@@ -88,7 +99,7 @@ def plot_spectrum(path: Path, name: str, runs: dict, T: float, marks: dict) -> P
         f_top = max(f_top, marks[label])
     ax.set_xlim(0, 3 * f_top)
     ax.legend()
-    return _save(fig, path)
+    return _save(fig, path, tight=False)
 
 
 def _has(traj, name: str) -> bool:
@@ -122,7 +133,7 @@ def plot_insensitivity(path: Path, curve) -> Path:
                f"rigid residual")
     ax.axvline(1.0, color="grey", lw=0.6)
     ax.legend(fontsize=7, ncol=2)
-    return _save(fig, path)
+    return _save(fig, path, tight=False)
 
 
 def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
