@@ -197,25 +197,39 @@ class Insensitivity:
 def insensitivity(scene: Scene, signals: dict, T: float, theta_T: float, yardstick: float,
                   band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
     """The residual of each signal of ``signals`` ({design: DriveSignal}) over ``band`` = (field, lo, hi)
-    absolute (default: arm.EI over INSENSITIVITY_BAND of the nominal) at ``points`` evenly spaced values, on
-    ``scene`` (``verify_band``); ``yardstick`` [m] scales the INSENSITIVITY_LEVEL line."""
+    absolute (default: arm.EI over INSENSITIVITY_BAND of the nominal) at ``points`` evenly spaced values and the
+    nominal (``curve_values``), on ``scene``; ``yardstick`` [m] scales the INSENSITIVITY_LEVEL line."""
     residual = fork_map(lambda sig: insensitivity_residual(scene, sig, T, theta_T, band, points), signals.values())
     return insensitivity_curve(scene, dict(zip(signals, residual)), yardstick, band, points)
 
 
+def curve_values(scene: Scene, field: str, lo: float, hi: float, points: int) -> np.ndarray:
+    """The values (n,) of ``field`` on an insensitivity curve: ``points`` evenly spaced from lo to hi, and the
+    scene's nominal value where it lies inside the band but not on that grid (so n = points + 1): the curve and
+    ``Insensitivity.width`` then see every design at the nominal, where an optimal design is quietest (EI over
+    0.64..1.44 at 11 points steps by 0.08 and passes 1.0 by)."""
+    values = np.linspace(lo, hi, points)
+    nominal = float(scene.value(field))
+    if lo < nominal < hi and not np.any(np.isclose(values, nominal, rtol=1e-12, atol=0.0)):
+        values = np.sort(np.r_[values, nominal])
+    return values
+
+
 def insensitivity_residual(scene: Scene, signal: DriveSignal, T: float, theta_T: float,
                            band: tuple[str, float, float] | None = None, points: int = 41) -> np.ndarray:
-    """One signal's residual amplitude [m] (points,) on ``insensitivity``'s curve (``verify_band``)."""
+    """One signal's residual amplitude [m] (n,) at the ``curve_values`` of ``insensitivity``'s curve
+    (``check_points``)."""
     field, lo, hi = _band(scene, band)
-    return verify_band(scene, signal, T, theta_T, {field: (lo, hi)}, points).residual
+    values = curve_values(scene, field, lo, hi, points)
+    return check_points(scene, signal, T, theta_T, {field: (lo, hi)}, values[:, None]).residual
 
 
 def insensitivity_curve(scene: Scene, residual: dict, yardstick: float,
                         band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
-    """``insensitivity``'s curves from the residuals {design: (points,) [m]} of ``insensitivity_residual``."""
+    """``insensitivity``'s curves from the residuals {design: (n,) [m]} of ``insensitivity_residual``."""
     field, lo, hi = _band(scene, band)
     nominal = float(scene.value(field))
-    values = band_points(scene, {field: (lo, hi)}, points)[:, 0]
+    values = curve_values(scene, field, lo, hi, points)
     factors = values / nominal if nominal else values
     return Insensitivity(field, values, factors, residual, yardstick, INSENSITIVITY_LEVEL * yardstick, (lo, hi))
 

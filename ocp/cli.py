@@ -366,8 +366,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "cycloidal design's at its shortest time within the limits)")
     sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
                     help="values of the uncertain field (the robust band's first field; else EI over the first "
-                         f"frequency +-20 %%) on every design's insensitivity curve (default {INSENSITIVITY_POINTS}; "
-                         "0: none)")
+                         f"frequency +-20 %%) on every design's insensitivity curve, evenly spaced, and the nominal value "
+                         f"(default {INSENSITIVITY_POINTS}; 0: none)")
     sl.add_argument("--degree", type=DEGREE, default=None,
                     help="collocation degree 1..5 (default: the lowest of 3, 4, 5 that resolves the first two modes "
                          "with K <= 400)")

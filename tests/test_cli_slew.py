@@ -48,7 +48,8 @@ def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
     assert summary["optimal"]["solver"] in ("fatrop", "ipopt") and summary["optimal"]["within_limits"]
     assert summary["optimal"]["verified"]
     curve = summary["insensitivity"]
-    assert curve["field"] == "arm.EI" and len(curve["factors"]) == 5 and set(curve["residual_amplitude"]) == set(
+    assert curve["field"] == "arm.EI" and len(curve["factors"]) == 6 and 1.0 in curve["factors"]   # 5 and nominal
+    assert set(curve["residual_amplitude"]) == set(
         ("rigid", "zv", "zvd", "ei", "mzv", "ei2", "optimal"))
     assert (tmp_path / "insensitivity.png").is_file() and (tmp_path / "comparison.png").is_file()
     assert summary["optimal"]["residual_amplitude"] < summary["zvd"]["residual_amplitude"]

@@ -180,3 +180,24 @@ def test_the_band_check_in_pieces_is_the_whole_check(monkeypatch):
         assert checks[kind].which == kind and checks[kind].residual.size == whole.residual.size
         np.testing.assert_array_equal(checks[kind].values, whole.values)
         np.testing.assert_allclose(checks[kind].residual, whole.residual, rtol=1e-5, atol=0)
+
+
+def test_an_insensitivity_curve_sees_every_design_at_the_nominal():
+    """EI over 0.64..1.44 at 11 evenly spaced points steps by 0.08 and passes 1.0 by, so the curve's width (the run
+    of points below the level around the one nearest the nominal) judged a design at EI x 0.96 or 1.04. The
+    nominal is now one of the curve's values: at it the residual is verify's own (the same simulation, to the
+    integrator's tolerance), a grid that holds the nominal gets no extra point, and a band without it none."""
+    from ocp.bands import curve_values, insensitivity_curve, insensitivity_residual
+    scene = load_scene("em-Ke0.2").with_model(modes=1)
+    EI = scene.arm.EI
+    values = curve_values(scene, "arm.EI", 0.64 * EI, 1.44 * EI, 11)
+    assert values.size == 12 and np.count_nonzero(values == EI) == 1 and np.all(np.diff(values) > 0)
+    assert curve_values(scene, "arm.EI", 0.9 * EI, 1.1 * EI, 11).size == 11
+    assert curve_values(scene, "arm.EI", 1.1 * EI, 1.3 * EI, 5).size == 5
+    T, theta_T = 0.5, math.pi / 8
+    signal = rigid_design(scene, make_profile("cycloidal", theta_T, T)).signal
+    residual = insensitivity_residual(scene, signal, T, theta_T, points=11)
+    nominal = verify(scene, signal, T, theta_T).metrics.residual_amplitude
+    assert residual[np.flatnonzero(values == EI)[0]] == pytest.approx(nominal, rel=1e-4)
+    curve = insensitivity_curve(scene, {"rigid": residual}, yardstick=nominal, points=11)
+    assert np.array_equal(curve.values, values) and curve.factors[np.argmin(np.abs(curve.factors - 1))] == 1.0
