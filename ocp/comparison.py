@@ -31,7 +31,8 @@ from ocp.verify import Verification, high_fidelity, verify
 
 DESIGNS = BASELINES + ("optimal",)
 INSENSITIVITY_POINTS = 11
-"""Values of the uncertain field on the main job's insensitivity curve (an 8 % step of EI over 0.64..1.44, 4 % of the
+"""Values of the uncertain field on the main job's insensitivity curve, besides its nominal (``ocp.bands.curve_values``:
+an 8 % step of EI over 0.64..1.44, 4 % of the
 frequency: the curves' shape, not the widths to the percent; 21 points took 7 min of the default scene's main job
 on the loaded 2-core machine; ``--insensitivity-points`` takes more)."""
 log = logging.getLogger(__name__)
@@ -265,7 +266,7 @@ class _BaselineWork:
         # finish together
         self.items = sorted(self.shaped.values(), key=lambda b: b.name == "rigid" and rigid_from_slew)
         log.info(f"verifying the {', '.join(self.shaped)} designs on the scene and on the high-fidelity scene"
-                 + (f", each at {self.points} values of the uncertain field" if self.points else ""))
+                 + (f", each at {self.points} values of the uncertain field and its nominal" if self.points else ""))
 
     def job(self, b) -> tuple:
         scene, T, theta_T, slew = self.scene, self.T, self.theta_T, self.slew

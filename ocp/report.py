@@ -50,7 +50,8 @@ def _axes(title: str, xlabel: str, ylabel: str):
     """A single-axes figure with SINGLE_AXES_MARGINS (save it with ``_save(fig, path, tight=False)``)."""
     fig, ax = plt.subplots(figsize=(7, 3.6))
     fig.subplots_adjust(**SINGLE_AXES_MARGINS)
-    ax.set(title=title, xlabel=xlabel, ylabel=ylabel)
+    ax.set(xlabel=xlabel, ylabel=ylabel)
+    ax.set_title(title, y=1.0)      # a fixed place: else every draw measures the axes for it (a fifth of the time)
     ax.grid(True, alpha=0.3)
     return fig, ax
 
