@@ -1,8 +1,9 @@
-"""Which integrator ``ocp.verify.verify`` should use: CVODES BDF against CVODES Adams (both at verify's rtol 1e-8,
-atol 1e-10, compiled as ``compiled="auto"`` says), side by side, on each preset's rigid cycloid over [0, 2T], on
-the scene and on its high-fidelity scene (``ocp.verify.high_fidelity``: 3 more modes, exact shortening).
+"""Which integrator and absolute tolerance ``ocp.verify.verify`` should use: CVODES BDF at atol 1e-10 and 1e-12
+against CVODES Adams at atol 1e-10 (all at rtol 1e-8, compiled as ``compiled="auto"`` says), side by side, on each
+preset's rigid cycloid over [0, 2T], on the scene and on its high-fidelity scene (``ocp.verify.high_fidelity``: 3
+more modes, exact shortening).
 
-Each run's error is measured against a reference at rtol 1e-11, atol 1e-13 (Adams): the largest tip-deflection
+Each run's error is measured against a reference at rtol 1e-11, atol 1e-14 (Adams): the largest tip-deflection
 difference over the output grid, and the residual amplitude's relative difference. Times: CPU seconds of the process
 (steadier than the wall on a shared machine), medians of ``--repeat`` runs taken in turn after one warm-up run of
 each (which builds or loads the compiled code).
@@ -31,12 +32,14 @@ from ocp.verify import high_fidelity, verify
 ROOT = Path(__file__).resolve().parents[1]
 CASES = {"em-Ke0.2": (math.pi / 4, 2.2), "em-cantilever": (math.pi / 4, 4.0), "lab-link": (math.pi / 2, 0.6),
          "jsv-3m": (math.pi / 6, 2.0)}
-METHODS = ("cvodes", "adams")
+CONFIGS = {"cvodes": ("cvodes", 1e-10), "cvodes-atol-1e-12": ("cvodes", 1e-12), "adams": ("adams", 1e-10)}
+"""name: (method, atol) of each way compared."""
 
 
-def _timed(scene, signal, T, theta, method, **tolerances):
+def _timed(scene, signal, T, theta, config):
+    method, atol = CONFIGS[config]
     cpu = time.process_time()
-    v = verify(scene, signal, T, theta, method=method, **tolerances)
+    v = verify(scene, signal, T, theta, method=method, rtol=1e-8, atol=atol)
     return time.process_time() - cpu, v
 
 
@@ -46,16 +49,16 @@ def run_case(name: str, repeat: int) -> dict:
     signal = rigid_design(scene, make_profile("cycloidal", theta, T)).signal
     out = {}
     for which, sc in (("scene", scene), ("high_fidelity", high_fidelity(scene))):
-        ref = verify(sc, signal, T, theta, method="adams", rtol=1e-11, atol=1e-13)
-        for m in METHODS:
+        ref = verify(sc, signal, T, theta, method="adams", rtol=1e-11, atol=1e-14)
+        for m in CONFIGS:
             _timed(sc, signal, T, theta, m)         # warm-up: builds the integrator, loads or compiles the code
-        runs = {m: [] for m in METHODS}
+        runs = {m: [] for m in CONFIGS}
         for _ in range(repeat):
-            for m in METHODS:
+            for m in CONFIGS:
                 runs[m].append(_timed(sc, signal, T, theta, m))
         row = {"modes": sc.model.modes, "shortening": sc.model.shortening,
                "reference_residual_m": ref.metrics.residual_amplitude}
-        for m in METHODS:
+        for m in CONFIGS:
             v = runs[m][-1][1]
             row[m] = {"cpu_s": float(np.median([r[0] for r in runs[m]])), "cpu_s_runs": [r[0] for r in runs[m]],
                       "nsteps": int(v.trajectory.stats["nsteps"]),
@@ -66,7 +69,7 @@ def run_case(name: str, repeat: int) -> dict:
         out[which] = row
         print(f"{name} {which} ({sc.model.modes} modes, {sc.model.shortening}): " + "; ".join(
             f"{m} {row[m]['cpu_s']:.2f} s CPU, {row[m]['nsteps']} steps, tip error {row[m]['max_tip_error_m']:.1e} m, "
-            f"residual {row[m]['residual_rel_error']:.1e} rel" for m in METHODS)
+            f"residual {row[m]['residual_rel_error']:.1e} rel" for m in CONFIGS)
             + f"; BDF / Adams {row['cpu_ratio_cvodes_over_adams']:.2f}x", flush=True)
     return out
 
@@ -81,7 +84,7 @@ def main():
     out = json.loads(path.read_text()) if path.exists() else {"cases": {}}
     out.update({"casadi": casadi.__version__, "python": platform.python_version(), "repeat": args.repeat,
                 "date_utc": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M"),
-                "tolerances": "rtol 1e-8, atol 1e-10 (verify's); reference Adams rtol 1e-11, atol 1e-13"})
+                "tolerances": "rtol 1e-8, atol as named; reference Adams rtol 1e-11, atol 1e-14"})
     for name in args.only or CASES:
         out["cases"][name] = run_case(name, args.repeat)
         path.write_text(json.dumps(out, indent=2) + "\n")
