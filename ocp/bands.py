@@ -216,21 +216,37 @@ def curve_values(scene: Scene, field: str, lo: float, hi: float, points: int) ->
 
 
 def insensitivity_residual(scene: Scene, signal: DriveSignal, T: float, theta_T: float,
-                           band: tuple[str, float, float] | None = None, points: int = 41) -> np.ndarray:
+                           band: tuple[str, float, float] | None = None, points: int = 41,
+                           nominal_residual: float | None = None) -> np.ndarray:
     """One signal's residual amplitude [m] (n,) at the ``curve_values`` of ``insensitivity``'s curve
-    (``check_points``)."""
+    (``check_points``). ``nominal_residual`` [m]: the signal's residual on ``scene`` itself as ``verify`` measured
+    it, taken as the curve's nominal point instead of a simulation of its own (so that the curve and the design's
+    verification give one number there: a point checked in a batch differs from a run alone by the integration
+    error, up to ~20 % for a residual 1e-5 of the slew's peak deflection, BENCHMARKS.md)."""
     field, lo, hi = _band(scene, band)
     values = curve_values(scene, field, lo, hi, points)
-    return check_points(scene, signal, T, theta_T, {field: (lo, hi)}, values[:, None]).residual
+    at_nominal = values == float(scene.value(field))
+    if nominal_residual is None or not at_nominal.any():
+        return check_points(scene, signal, T, theta_T, {field: (lo, hi)}, values[:, None]).residual
+    residual = np.full(values.size, float(nominal_residual))
+    residual[~at_nominal] = check_points(scene, signal, T, theta_T, {field: (lo, hi)},
+                                         values[~at_nominal][:, None]).residual
+    return residual
 
 
 def insensitivity_curve(scene: Scene, residual: dict, yardstick: float,
-                        band: tuple[str, float, float] | None = None, points: int = 41) -> Insensitivity:
-    """``insensitivity``'s curves from the residuals {design: (n,) [m]} of ``insensitivity_residual``."""
+                        band: tuple[str, float, float] | None = None, points: int = 41,
+                        verified: dict | None = None) -> Insensitivity:
+    """``insensitivity``'s curves from the residuals {design: (n,) [m]} of ``insensitivity_residual``;
+    ``verified`` {design: residual [m] on ``scene`` as ``verify`` measured it} sets those designs' nominal points
+    (``insensitivity_residual``'s ``nominal_residual``, for a design verified after its curve was checked)."""
     field, lo, hi = _band(scene, band)
     nominal = float(scene.value(field))
     values = curve_values(scene, field, lo, hi, points)
     factors = values / nominal if nominal else values
+    verified = verified or {}
+    residual = {name: np.where(values == nominal, verified[name], r) if name in verified else r
+                for name, r in residual.items()}
     return Insensitivity(field, values, factors, residual, yardstick, INSENSITIVITY_LEVEL * yardstick, (lo, hi))
 
 

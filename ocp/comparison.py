@@ -282,7 +282,8 @@ class _BaselineWork:
         if written:
             write_design(self.out, b.name, b.signal, {"model": design.same, "high-fidelity": design.high_fidelity},
                          T, theta_T, input_column(scene))
-        residual = (insensitivity_residual(scene, b.signal, T, theta_T, self.band, self.points)
+        residual = (insensitivity_residual(scene, b.signal, T, theta_T, self.band, self.points,
+                                           design.same.metrics.residual_amplitude if design.same else None)
                     if self.points else None)
         return design, residual, written
 
@@ -305,7 +306,8 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     own = None
     if insensitivity_points and not scene.model.rigid:
         log.info("insensitivity: the optimal design")
-        own = insensitivity_residual(scene, result.signal, T, theta_T, band, insensitivity_points)
+        own = insensitivity_residual(scene, result.signal, T, theta_T, band, insensitivity_points,
+                                     result.verification["same"].metrics.residual_amplitude)
     if isinstance(checked, BegunBaselines):
         checked = checked.result()
     if checked is None:
@@ -323,7 +325,8 @@ def compare_slews(scene: Scene, theta_T: float, T: float, vmax, imax, result: Sl
     curve = None
     if checked.residual is not None:
         curve = insensitivity_curve(scene, {**checked.residual, "optimal": own},
-                                    designs["rigid"].same.metrics.residual_amplitude, band, insensitivity_points)
+                                    designs["rigid"].same.metrics.residual_amplitude, band, insensitivity_points,
+                                    {name: d.same.metrics.residual_amplitude for name, d in designs.items()})
     return Comparison(scene, high_fidelity(scene), theta_T, T, vmax, imax, designs, result, curve, checked.out,
                       checked.written)
 

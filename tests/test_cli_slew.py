@@ -49,6 +49,8 @@ def test_slew_writes_inputs_summary_and_figures(tmp_path, capsys):
     assert summary["optimal"]["verified"]
     curve = summary["insensitivity"]
     assert curve["field"] == "arm.EI" and len(curve["factors"]) == 6 and 1.0 in curve["factors"]   # 5 and nominal
+    for name in ("rigid", "zvd", "optimal"):      # at the nominal, every curve is the design's own verification
+        assert curve["residual_amplitude"][name][curve["factors"].index(1.0)] == summary[name]["residual_amplitude"]
     assert set(curve["residual_amplitude"]) == set(
         ("rigid", "zv", "zvd", "ei", "mzv", "ei2", "optimal"))
     assert (tmp_path / "insensitivity.png").is_file() and (tmp_path / "comparison.png").is_file()

@@ -186,7 +186,9 @@ def test_an_insensitivity_curve_sees_every_design_at_the_nominal():
     """EI over 0.64..1.44 at 11 evenly spaced points steps by 0.08 and passes 1.0 by, so the curve's width (the run
     of points below the level around the one nearest the nominal) judged a design at EI x 0.96 or 1.04. The
     nominal is now one of the curve's values: at it the residual is verify's own (the same simulation, to the
-    integrator's tolerance), a grid that holds the nominal gets no extra point, and a band without it none."""
+    integrator's tolerance, or the verification's number itself when given), a grid that holds the nominal gets no
+    extra point, and a band without it none. 1e-5: a point batched with other points than before differs by the
+    integration's error (observed 1e-7 relative, test_the_band_check_in_pieces_is_the_whole_check)."""
     from ocp.bands import curve_values, insensitivity_curve, insensitivity_residual
     scene = load_scene("em-Ke0.2").with_model(modes=1)
     EI = scene.arm.EI
@@ -201,3 +203,7 @@ def test_an_insensitivity_curve_sees_every_design_at_the_nominal():
     assert residual[np.flatnonzero(values == EI)[0]] == pytest.approx(nominal, rel=1e-4)
     curve = insensitivity_curve(scene, {"rigid": residual}, yardstick=nominal, points=11)
     assert np.array_equal(curve.values, values) and curve.factors[np.argmin(np.abs(curve.factors - 1))] == 1.0
+    # the design's own verification at the nominal is taken as it is; the other points are checked as before
+    given = insensitivity_residual(scene, signal, T, theta_T, points=11, nominal_residual=nominal)
+    assert given[values == EI][0] == nominal
+    np.testing.assert_allclose(given[values != EI], residual[values != EI], rtol=1e-5, atol=0)
