@@ -30,7 +30,7 @@ from model.simulate import DriveSignal, compile_ahead, simulate
 from ocp.cli_options import (ACCEL_FRACTION, ANGLE_DEG, ATOL, CHECKS, CURVE_POINTS, DEFAULT_TIME, DEGREE, INTERVALS,
                              LIMIT, POSITIVE_TIME, RESIDUAL, RTOL, T_END, TIME, Parser)
 from ocp.bands import compile_band_ahead
-from ocp.collocation import FATROP_MAX_VARIABLES, SOLVERS
+from ocp.collocation import FATROP_MAX_VARIABLES, MAX_K, SOLVERS
 from ocp.comparison import (INSENSITIVITY_POINTS, BegunBaselines, compare_slews, input_column, insensitivity_band,
                              slew_rigid_runs, write_design)
 from ocp.identify_cli import add_identify_parser
@@ -366,11 +366,11 @@ def build_parser() -> argparse.ArgumentParser:
                          "cycloidal design's at its shortest time within the limits)")
     sl.add_argument("--insensitivity-points", type=CURVE_POINTS, default=INSENSITIVITY_POINTS,
                     help="values of the uncertain field (the robust band's first field; else EI over the first "
-                         f"frequency +-20 %%) on every design's insensitivity curve, evenly spaced, and the nominal value "
-                         f"(default {INSENSITIVITY_POINTS}; 0: none)")
+                         "frequency +-20 %%) on every design's insensitivity curve, evenly spaced, and its nominal "
+                         f"value (default {INSENSITIVITY_POINTS}; 0: none)")
     sl.add_argument("--degree", type=DEGREE, default=None,
                     help="collocation degree 1..5 (default: the lowest of 3, 4, 5 that resolves the first two modes "
-                         "with K <= 400)")
+                         f"with K <= {MAX_K})")
     sl.add_argument("--scheme", choices=("legendre", "radau"), default="legendre",
                     help="collocation points (default legendre)")
     sl.add_argument("--hold", choices=("linear", "zoh"), default="linear", help="input hold (default linear)")

@@ -31,10 +31,10 @@ from ocp.verify import Verification, high_fidelity, verify
 
 DESIGNS = BASELINES + ("optimal",)
 INSENSITIVITY_POINTS = 11
-"""Values of the uncertain field on the main job's insensitivity curve, besides its nominal (``ocp.bands.curve_values``:
-an 8 % step of EI over 0.64..1.44, 4 % of the
-frequency: the curves' shape, not the widths to the percent; 21 points took 7 min of the default scene's main job
-on the loaded 2-core machine; ``--insensitivity-points`` takes more)."""
+"""Values of the uncertain field on the main job's insensitivity curve, besides its nominal
+(``ocp.bands.curve_values``): an 8 % step of EI over 0.64..1.44, 4 % of the frequency: the curves' shape, not the
+widths to the percent; 21 points took 7 min of the default scene's main job on the loaded 2-core machine;
+``--insensitivity-points`` takes more."""
 log = logging.getLogger(__name__)
 
 

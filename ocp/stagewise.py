@@ -40,7 +40,7 @@ serves every later NLP of the structure."""
 QUICK_FLAGS = ("-O0",)
 COMPILE_QUICK_MIN_INSTANCES = 1000
 """``compiled="auto"`` compiles a block of fewer than COMPILE_MIN_INSTANCES instances (whose library is not cached
-with the NLP's flags) with QUICK_FLAGS from this many instances on: the default scene's slew (K = 400, degree 5,
+with the NLP's flags) with QUICK_FLAGS from this many instances on: the default scene's slew at K = 400 (degree 5,
 2,000 point instances, 3 modes) solves in 5.8-6.6 s in the virtual machine, 2.6-2.7 s with its point block
 compiled at -O0 (2.5 s to compile, once) and 1.6-1.8 s at -O1 (14 s to compile), the same optimum to the bit."""
 
