@@ -63,6 +63,20 @@ def test_refinement_meshes_double_K_then_raise_the_degree():
     assert refinement_meshes(100, 5, 400) == [(100, 5), (200, 5), (400, 5)]
 
 
+def test_the_default_scene_resolves_its_first_two_modes_within_the_default_mesh():
+    """The main job's scene: its 16 and 48 Hz coupled modes over 4 s need K = 490 at degree 5 (``intervals_for``:
+    1,250 at degree 3, 620 at 4), within MAX_K, so its optimal slew is not reported under-resolved (it was with
+    MAX_K = 400). Checked on the rule's two conditions, recomputed here: 490 is the first K (in steps of 10) at
+    which omega h < 2.5 for the 48 Hz mode (one branch of the stability function's argument), and the phase
+    error of both modes over T is then 1e-3 rad, within the rule's 1e-2."""
+    from ocp.collocation import MAX_K, coupled_frequencies, default_mesh, oscillator_errors
+    scene = load_scene("em-cantilever")
+    assert default_mesh(scene, 4.0) == (490, 5, True) and 490 <= MAX_K
+    omegas = coupled_frequencies(build_model(scene))[:2]
+    assert max(omegas) * 4.0 / 490 < 2.5 <= max(omegas) * 4.0 / 480
+    assert max(w * 4.0 * sum(oscillator_errors(w * 4.0 / 490, 5, "legendre")) for w in omegas) <= 1e-2
+
+
 def test_only_full_convergence_is_solved_and_infeasibility_is_its_own_outcome():
     def outcome(status):
         return SolverRun(status, 0, None, np.nan).outcome
