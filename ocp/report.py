@@ -16,6 +16,7 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
@@ -138,8 +139,10 @@ def plot_insensitivity(path: Path, curve) -> Path:
 
 
 def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
-    """One page for every design (``{name: (Verification on the scene)}``): tip deflection over [0, 2T], a zoom on
-    the residual window [T, 2T], the drive input and the armature current (when the drive has one)."""
+    """One page for every design (``{name: (Verification on the scene)}``): tip deflection over [0, 2T], the
+    residual window [T, 2T] as each design's ``residual_envelope`` on a log scale (the designs' residuals span
+    decades: on a linear zoom the rigid one hid every other), the drive input and the armature current (when the
+    drive has one)."""
     fig, axes = plt.subplots(2, 2, figsize=(12, 7))
     (tip, zoom), (drive, current) = axes
     for name, v in designs.items():
@@ -147,18 +150,32 @@ def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
         style = dict(lw=2 if name == "optimal" else 0.9, label=name)
         tip.plot(tr.t, tr["tip_deflection"], **style)
         late = tr.t >= T
-        zoom.plot(tr.t[late], tr["tip_deflection"][late], **style)
+        envelope = residual_envelope(tr.t[late], tr["tip_deflection"][late], v.metrics.residual_frequency_hz)
+        if np.any(envelope > 0):
+            zoom.semilogy(tr.t[late], np.where(envelope > 0, envelope, np.nan), **style)
         if "voltage" in tr.input_names or "torque" in tr.input_names:
             drive.plot(tr.t, tr[tr.input_names[0]], **style)
         if _has(tr, "current"):
             current.plot(tr.t, tr["current"], **style)
-    for ax, (title, ylabel) in zip(axes.ravel(), (("tip deflection", "m"), ("residual window [T, 2T]", "m"),
+    for ax, (title, ylabel) in zip(axes.ravel(), (("tip deflection", "m"),
+                                                  ("residual window [T, 2T]: |tip deflection|, peak over a period", "m"),
                                                   ("drive input", unit), ("armature current", "A"))):
         ax.set(title=title, xlabel="t [s]", ylabel=ylabel)
         ax.grid(True, alpha=0.3)
         ax.axvline(T, color="k", lw=0.6, ls=":")
     tip.legend(fontsize=7, ncol=2)
     return _save(fig, path)
+
+
+def residual_envelope(t: np.ndarray, y: np.ndarray, frequency_hz: float | None) -> np.ndarray:
+    """The largest |y| within one period of ``frequency_hz`` centred on each sample (shape of ``y``; |y| itself
+    without a frequency or for fewer than 3 samples a period): the amplitude of a residual oscillation, drawn
+    without its zero crossings."""
+    a = np.abs(np.asarray(y, dtype=float))
+    if not frequency_hz or len(t) < 2:
+        return a
+    size = int(round(1.0 / (frequency_hz * float(np.median(np.diff(t))))))
+    return maximum_filter1d(a, size=size, mode="nearest") if size >= 3 else a
 
 
 FIGURE_METRICS = ("residual_amplitude", "peak_current", "peak_voltage", "residual_frequency_hz", "current_peak_hz",
