@@ -10,7 +10,7 @@ import numpy as np
 
 from model.batch import BATCH_SIZE, simulate_batch
 from model.compiled import compiler
-from model.dynamics import Model, build_model, structure_key
+from model.dynamics import Model, build_model
 from model.errors import SimulationFailed
 from model.scene import Scene
 from model.simulate import AUTO_COMPILE_INSTRUCTIONS, DriveSignal, Trajectory, simulate
@@ -94,10 +94,24 @@ def compile_band_ahead(scene: Scene, points: int) -> None:
 
 def simulate_group(models: list[Model], signal: DriveSignal, t_end: float, t_out: np.ndarray,
                    rtol: float = 1e-8, atol: float = 1e-10) -> list[Trajectory]:
-    """The Trajectories of ``signal`` from rest over [0, t_end] [s] (at the times ``t_out``) on ``models``, which
-    share one structure: integrated as stacked systems (``model.batch``, BATCH_SIZE at most a batch; a case's
-    error is of the order of its own run's; a failing batch is simulated case by case), compiled as
-    ``compile_mode`` says for the group's size."""
+    """The Trajectories of ``signal`` from rest over [0, t_end] [s] (at the times ``t_out``) on ``models``, in
+    their order. The models of one structure (one shared ``ode`` Function) are integrated as stacked systems
+    (``model.batch``, BATCH_SIZE at most a batch; a case's error is of the order of its own run's; a failing batch
+    is simulated case by case), compiled as ``compile_mode`` says for the structure's count."""
+    groups: dict = {}
+    for k, m in enumerate(models):
+        groups.setdefault(m.ode, []).append(k)
+    out: list = [None] * len(models)
+    for members in groups.values():
+        for k, traj in zip(members, _simulate_structure([models[k] for k in members], signal, t_end, t_out, rtol,
+                                                        atol)):
+            out[k] = traj
+    return out
+
+
+def _simulate_structure(models: list[Model], signal: DriveSignal, t_end: float, t_out: np.ndarray,
+                        rtol: float, atol: float) -> list[Trajectory]:
+    """``simulate_group`` for models of one structure."""
     compiled = compile_mode(models[0], len(models))
     out = []
     for start in range(0, len(models), BATCH_SIZE):
@@ -135,14 +149,9 @@ def check_points(scene: Scene, signal: DriveSignal, T: float, theta_T: float, ba
         scenes.append(high_fidelity(s) if high_fidelity_check else s)
     t_end = 2.0 * T
     t_out = np.linspace(0.0, t_end, int(round(t_end * 1000)) + 1)
-    groups: dict = {}
-    for k, s in enumerate(scenes):
-        groups.setdefault(structure_key(s), []).append(k)
-    residual = np.full(len(scenes), np.nan)
-    for members in groups.values():
-        trajs = simulate_group([build_model(scenes[k]) for k in members], signal, t_end, t_out, rtol, atol)
-        for k, traj in zip(members, trajs):
-            residual[k] = residual_metrics(traj, T, theta_T, scenes[k], t_end).residual_amplitude
+    trajs = simulate_group([build_model(s) for s in scenes], signal, t_end, t_out, rtol, atol)
+    residual = np.array([residual_metrics(traj, T, theta_T, s, t_end).residual_amplitude
+                         for traj, s in zip(trajs, scenes)])
     return BandCheck(tuple(band), values, residual, "high_fidelity" if high_fidelity_check else "same")
 
 

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
-from scipy.ndimage import maximum_filter1d
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
@@ -24,7 +23,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 from model.simulate import DriveSignal  # noqa: E402
 from ocp.study import Study  # noqa: E402
 from ocp.study_results import csv_value  # noqa: E402
-from ocp.spectra import spectrum  # noqa: E402
+from ocp.spectra import residual_envelope, spectrum  # noqa: E402
 
 UNITS = {"theta": "rad", "theta_dot": "rad/s", "tip_deflection": "m", "current": "A", "voltage": "V",
          "torque": "N m", "theta_ddot": "rad/s^2"}
@@ -166,16 +165,6 @@ def plot_comparison(path: Path, designs: dict, T: float, unit: str) -> Path:
     tip.legend(fontsize=7, ncol=2)
     return _save(fig, path)
 
-
-def residual_envelope(t: np.ndarray, y: np.ndarray, frequency_hz: float | None) -> np.ndarray:
-    """The largest |y| within one period of ``frequency_hz`` centred on each sample (shape of ``y``; |y| itself
-    without a frequency or for fewer than 3 samples a period): the amplitude of a residual oscillation, drawn
-    without its zero crossings."""
-    a = np.abs(np.asarray(y, dtype=float))
-    if not frequency_hz or len(t) < 2:
-        return a
-    size = int(round(1.0 / (frequency_hz * float(np.median(np.diff(t))))))
-    return maximum_filter1d(a, size=size, mode="nearest") if size >= 3 else a
 
 
 FIGURE_METRICS = ("residual_amplitude", "peak_current", "peak_voltage", "residual_frequency_hz", "current_peak_hz",

@@ -65,13 +65,7 @@ def rigid_reference(models, request: SlewRequest, mesh) -> RigidReference:
     t_k = np.linspace(0.0, T, K + 1)
     t_c = ((np.arange(K)[:, None] + mesh.tau[None, :]) * (T / K)).ravel()
     t_out = np.unique(np.r_[np.linspace(0, T, 2001), t_k, t_c])
-    groups: dict = {}
-    for k, m in enumerate(models):                 # a robust slew's samples: one structure, or one a sample
-        groups.setdefault(m.ode, []).append(k)
-    trajs = [None] * len(models)
-    for members in groups.values():
-        for k, traj in zip(members, simulate_group([models[k] for k in members], design.signal, T, t_out)):
-            trajs[k] = traj
+    trajs = simulate_group(list(models), design.signal, T, t_out)   # a robust slew's samples, batched
     names = models[0].state_names
     xscale = np.ones(len(names))
     X = np.vstack([tr_.x for tr_ in trajs])

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import scipy.signal
+from scipy.ndimage import maximum_filter1d
 
 NEGLIGIBLE = 1e-6
 """A residual whose peak-to-peak is below this fraction of the signal's peak over the run has no frequency."""
@@ -79,3 +80,14 @@ def zero_crossing_frequency(t, y) -> float | None:
         return None
     tc = t[k] - y[k] * (t[k + 1] - t[k]) / (y[k + 1] - y[k])
     return float((tc.size - 1) / (2.0 * (tc[-1] - tc[0])))
+
+
+def residual_envelope(t: np.ndarray, y: np.ndarray, frequency_hz: float | None) -> np.ndarray:
+    """The largest |y| within one period of ``frequency_hz`` centred on each sample (shape of ``y``; |y| itself
+    without a frequency or for fewer than 3 samples a period): the amplitude of a residual oscillation, drawn
+    without its zero crossings."""
+    a = np.abs(np.asarray(y, dtype=float))
+    if not frequency_hz or len(t) < 2:
+        return a
+    size = int(round(1.0 / (frequency_hz * float(np.median(np.diff(t))))))
+    return maximum_filter1d(a, size=size, mode="nearest") if size >= 3 else a

@@ -9,6 +9,7 @@ import pytest
 
 from model.simulate import DriveSignal, Trajectory
 from ocp import report
+from ocp.spectra import residual_envelope
 
 T = 2.0
 SCALES = (2.5e-4, 3e-9, 1.2e5)
@@ -65,15 +66,15 @@ def test_the_insensitivity_figure_keeps_every_text_inside_its_fixed_margins(monk
 
 
 def test_the_residual_envelope_is_a_decaying_oscillation_s_amplitude():
-    """``residual_envelope`` of A e^-t sin(2 pi f t) sampled at 1 ms: at each interior sample it lies between the
+    """``ocp.spectra.residual_envelope`` (``plot_comparison``'s residual panel) of A e^-t sin(2 pi f t) sampled at 1 ms: at each interior sample it lies between the
     amplitude half a period later and half a period earlier (the window is one period), less the 1 ms sampling's
     miss of the crest (cos(pi f dt) > 0.99 at 16 Hz); without a frequency it is |y|."""
     t = np.linspace(0.0, 1.0, 1001)
     f, half = 16.0, 0.5 / 16.0
     y = 1e-6 * np.exp(-t) * np.sin(2 * np.pi * f * t)
-    envelope = report.residual_envelope(t, y, f)
+    envelope = residual_envelope(t, y, f)
     inner = (t > half) & (t < 1.0 - half)
     assert np.all(envelope >= np.abs(y))
     assert np.all(envelope[inner] <= 1e-6 * np.exp(-(t[inner] - half)) * (1 + 1e-12))
     assert np.all(envelope[inner] >= 0.99 * 1e-6 * np.exp(-(t[inner] + half)))
-    assert np.array_equal(report.residual_envelope(t, y, None), np.abs(y))
+    assert np.array_equal(residual_envelope(t, y, None), np.abs(y))
